@@ -1,0 +1,1 @@
+"""The DSL: vocabulary, syntax trees, parsers, printer, interpreter, simplifier, sampler."""

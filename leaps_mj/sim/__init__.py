@@ -1,0 +1,1 @@
+"""Simulation: the MuJoCo arena, unicycle primitives, the Gymnasium env, rollouts."""

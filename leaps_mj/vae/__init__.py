@@ -1,0 +1,1 @@
+"""The program VAE: tensors of programs, the model, training and evaluation."""

@@ -1,0 +1,1 @@
+"""Visualisation: videos, Rerun logs and plots replayed from stored trajectories."""

@@ -31,7 +31,7 @@ class Cond:
 
 @dataclass(frozen=True)
 class Action:
-    """MOVE p or TURN p. ``line`` is the source line (0 when unknown); it is not part of equality."""
+    """MOVE p or TURN p. ``line``: the source line (0 when unknown), not part of equality."""
 
     kind: Tok
     param: float

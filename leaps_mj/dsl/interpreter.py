@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Protocol
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
@@ -54,7 +54,7 @@ class InterpreterConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
 
-class EndReason(str, Enum):
+class EndReason(StrEnum):
     PROGRAM_END = "program_end"  # once mode: the program ran out (the episode is truncated)
     WORLD_DONE = "world_done"  # the world said the episode is over (goal, crash, time limit)
     STEP_BUDGET = "step_budget"  # InterpreterConfig.max_steps primitives were executed
@@ -131,9 +131,9 @@ class _Run:
         self.because: list[CondEval] = []
 
     def _test(self, keyword: str, cond: Cond, line: int) -> bool:
-        self.evals += 1
-        if self.evals > self.cfg.max_evals:
+        if self.evals >= self.cfg.max_evals:
             raise _Stop(EndReason.EVAL_BUDGET)
+        self.evals += 1
         value = self.world.measure(cond.kind)
         outcome = (value < cond.threshold) != (cond.nots % 2 == 1)
         if self.trace is not None:
@@ -195,7 +195,9 @@ class _Run:
 def _own_tokens(s: Stmt) -> int:
     if isinstance(s, Action):
         return 1
-    extra = 3 if isinstance(s, While) else 2 + (s.orelse is not None)  # WHILE DO END / IF [ELSE] END
+    extra = (
+        3 if isinstance(s, While) else 2 + (s.orelse is not None)
+    )  # WHILE DO END / IF [ELSE] END
     return extra + s.cond.nots + 1
 
 

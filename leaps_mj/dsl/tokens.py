@@ -114,5 +114,7 @@ def to_raw(tok: Tok, value: float) -> float:
 def to_bounded_array(ids: np.ndarray, raw: np.ndarray) -> np.ndarray:
     """Vectorised :func:`to_bounded` over token ids; tokens without a parameter give 0."""
     sig = 1.0 / (1.0 + np.exp(-raw))
-    out = np.where(PARAM_IS_TANH[ids], np.tanh(raw), PARAM_LO[ids] + (PARAM_HI - PARAM_LO)[ids] * sig)
+    out = np.where(
+        PARAM_IS_TANH[ids], np.tanh(raw), PARAM_LO[ids] + (PARAM_HI - PARAM_LO)[ids] * sig
+    )
     return np.where(HAS_PARAM[ids], out, 0.0).astype(np.float32)

@@ -1,0 +1,192 @@
+"""Writes and reads program datasets: unique sampled programs split into train / val / test.
+
+Format of a dataset directory (``SCHEMA_VERSION`` 1):
+
+- ``train.txt``, ``val.txt``, ``test.txt``: one program per line in its canonical one-line form
+  (:func:`leaps_mj.dsl.printer.to_line`, parameters with 3 decimals, statements separated by
+  ``"; "``), which :func:`leaps_mj.dsl.parser.parse` reads back exactly. UTF-8, ``\\n`` endings.
+- ``config.json``: the dataset and sampler configuration, seed, vocabulary version.
+- ``stats.json``: per split and overall, program length histogram, token frequencies, nesting
+  depth histogram.
+
+The same config (seed included) gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from leaps_mj.dsl.ast import Program, depth
+from leaps_mj.dsl.parser import ParseError, parse
+from leaps_mj.dsl.printer import to_line
+from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
+from leaps_mj.dsl.tokens import VOCAB_VERSION, Tok
+
+SCHEMA_VERSION = 1
+SPLITS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What a dataset is made of."""
+
+    n: int = 50_000
+    """Unique programs in all splits together."""
+    seed: int = 0
+    """Seed of the sampler's generator: the same seed gives the same files, byte for byte."""
+    val_fraction: float = 0.05
+    """Share of the programs in the validation split."""
+    test_fraction: float = 0.05
+    """Share in the test split; the rest is training data."""
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    """How programs are drawn."""
+    max_draws_per_program: int = 100
+    """Give up (RuntimeError) after ``n`` times this many draws: the grammar is too narrow to
+    give ``n`` unique programs."""
+
+    def __post_init__(self) -> None:
+        if self.n < 1:
+            raise ValueError(f"n must be >= 1, got {self.n}")
+        if not (
+            self.val_fraction >= 0
+            and self.test_fraction >= 0
+            and self.val_fraction + self.test_fraction < 1
+        ):
+            raise ValueError("val_fraction and test_fraction must be >= 0 and sum to < 1")
+
+    def split_sizes(self) -> dict[str, int]:
+        n_val = round(self.n * self.val_fraction)
+        n_test = round(self.n * self.test_fraction)
+        return {"train": self.n - n_val - n_test, "val": n_val, "test": n_test}
+
+
+def sample_unique(
+    config: DatasetConfig, rng: np.random.Generator, progress: bool = False
+) -> tuple[list[Program], int]:
+    """Draws programs until ``config.n`` distinct canonical texts; returns them and the number of
+    duplicate draws that were dropped."""
+    sampler = ProgramSampler(config.sampler)
+    seen: set[str] = set()
+    programs: list[Program] = []
+    duplicates = 0
+    bar = _progress(config.n, progress)
+    for _ in range(config.n * config.max_draws_per_program):
+        if len(programs) == config.n:
+            break
+        p = sampler.sample(rng)
+        key = to_line(p)
+        if key in seen:
+            duplicates += 1
+            continue
+        seen.add(key)
+        programs.append(p)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if len(programs) < config.n:
+        raise RuntimeError(
+            f"only {len(programs)} unique programs of {config.n} after "
+            f"{config.n * config.max_draws_per_program} draws"
+        )
+    return programs, duplicates
+
+
+def split(programs: list[Program], config: DatasetConfig) -> dict[str, list[Program]]:
+    """Cuts the (already random) draw order into train, val and test."""
+    sizes = config.split_sizes()
+    a, b = sizes["train"], sizes["train"] + sizes["val"]
+    return {"train": programs[:a], "val": programs[a:b], "test": programs[b:]}
+
+
+def program_stats(programs: list[Program]) -> dict:
+    """Length histogram, token frequencies and nesting depths of a list of programs."""
+    lengths: Counter[int] = Counter()
+    depths: Counter[int] = Counter()
+    tokens: Counter[str] = Counter()
+    for p in programs:
+        ids = p.to_tokens().ids
+        lengths[len(ids)] += 1
+        depths[depth(p.body)] += 1
+        tokens.update(Tok(int(t)).name for t in ids)
+    n = max(len(programs), 1)
+    return {
+        "programs": len(programs),
+        "length_mean": round(sum(k * v for k, v in lengths.items()) / n, 3),
+        "length_min": min(lengths, default=0),
+        "length_max": max(lengths, default=0),
+        "length_histogram": {str(k): lengths[k] for k in sorted(lengths)},
+        "depth_histogram": {str(k): depths[k] for k in sorted(depths)},
+        "nested_fraction": round(sum(v for k, v in depths.items() if k >= 2) / n, 4),
+        "token_frequencies": {t.name: tokens[t.name] for t in Tok if t not in (Tok.PAD, Tok.EOS)},
+        "tokens": sum(tokens.values()),
+    }
+
+
+def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False) -> dict:
+    """Samples the dataset of ``config`` and writes it under ``out``; returns the stats."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(config.seed)
+    programs, duplicates = sample_unique(config, rng, progress)
+    parts = split(programs, config)
+    for name, part in parts.items():
+        _write_atomic(out / f"{name}.txt", "".join(to_line(p) + "\n" for p in part))
+    stats = {
+        "schema_version": SCHEMA_VERSION,
+        "duplicates_dropped": duplicates,
+        "all": program_stats(programs),
+        "splits": {name: program_stats(part) for name, part in parts.items()},
+    }
+    meta = {
+        "schema_version": SCHEMA_VERSION,
+        "vocab_version": VOCAB_VERSION,
+        "format": "one program per line, canonical one-line form (leaps_mj.dsl.printer.to_line); "
+        "read with leaps_mj.dsl.parser.parse",
+        "files": {name: f"{name}.txt" for name in SPLITS},
+        "config": asdict(config),
+    }
+    _write_atomic(out / "stats.json", json.dumps(stats, indent=2) + "\n")
+    _write_atomic(out / "config.json", json.dumps(meta, indent=2) + "\n")
+    return stats
+
+
+def read_split(data_dir: str | Path, split_name: str) -> list[Program]:
+    """Reads one split; a bad line raises ValueError naming FILE:LINE."""
+    if split_name not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split_name!r}")
+    path = Path(data_dir) / f"{split_name}.txt"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such split (make one with `leaps-mj dataset`)")
+    programs = []
+    with path.open(encoding="utf-8") as f:
+        for i, line in enumerate(f, start=1):
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                programs.append(parse(line, source=str(path)))
+            except ParseError as e:
+                raise ValueError(f"{path}:{i}:{e.col}: {e.message}") from e
+    return programs
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", encoding="utf-8", newline="\n") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _progress(total: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="sampling", unit="prog", dynamic_ncols=True)

@@ -69,6 +69,144 @@ def _cmd_simplify(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- run / eval --------------------------------------------------------------------------------
+
+
+def _floats(text: str, n: int, name: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n:
+        raise argparse.ArgumentTypeError(f"{name} takes {n} comma-separated numbers, got {text!r}")
+    return values
+
+
+def _add_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", help="program file")
+    p.add_argument(
+        "--goal",
+        type=lambda t: _floats(t, 2, "--goal"),
+        metavar="X,Y",
+        help="goal point (default: a random corner each episode)",
+    )
+    p.add_argument(
+        "--start",
+        type=lambda t: _floats(t, 3, "--start"),
+        metavar="X,Y,THETA",
+        help="start pose (default: drawn as SPEC.md says, 30%% near the obstacle)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seeds goals and starts (default 0)")
+    p.add_argument("--episodes", type=int, default=1, help="episodes to run (default 1)")
+    p.add_argument(
+        "--mode",
+        choices=("once", "cyclic"),
+        default="once",
+        help="once: run the program once (reference); cyclic: rerun it from the top",
+    )
+    p.add_argument("--explain", action="store_true", help="one line per step: why it ran")
+    p.add_argument("--json", action="store_true", help="one JSON document on stdout")
+    p.add_argument("--video", metavar="PATH", help="render to .mp4 or .gif (episode i > 1: PATH_i)")
+    p.add_argument("--rrd", metavar="PATH", help="Rerun recording of all episodes")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import json
+
+    from leaps_mj.sim.env import ArenaEnv
+    from leaps_mj.sim.rollout import rollout
+    from leaps_mj.viz import text
+
+    try:
+        program = _read_program(args.file)
+    except ParseError as e:
+        return _fail_parse(e)
+    if args.episodes < 1:
+        print(f"--episodes must be >= 1, got {args.episodes}", file=sys.stderr)
+        return EXIT_USAGE
+    env = ArenaEnv(obs_mode="vector", record_substeps=bool(args.video))
+    trajs = []
+    try:
+        for i in range(args.episodes):
+            trajs.append(
+                rollout(
+                    program,
+                    env,
+                    seed=args.seed if i == 0 else None,
+                    goal=args.goal,
+                    start=args.start,
+                    mode=args.mode,
+                    explain=True,
+                )
+            )
+    except ValueError as e:  # a start or goal that the arena rejects
+        print(f"{args.file}: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.video:
+        from leaps_mj.viz.render import write_video
+
+        base = Path(args.video)
+        for i, t in enumerate(trajs):
+            path = base if i == 0 else base.with_name(f"{base.stem}_{i + 1}{base.suffix}")
+            write_video(t, path, arena=env.arena)
+            if not args.json:
+                print(f"video: {path}", file=sys.stderr)
+    if args.rrd:
+        from leaps_mj.viz.rerun_log import write_rrd
+
+        write_rrd(trajs, args.rrd, env.layout)
+        if not args.json:
+            print(f"rerun: {args.rrd}  (replay with: rerun {args.rrd})", file=sys.stderr)
+    if args.json:
+        print(json.dumps(text.run_document(trajs, args.mode, to_text(program))))
+        return 0
+    for i, t in enumerate(trajs):
+        print("\n".join(text.episode_lines(t, i + 1 if len(trajs) > 1 else None)))
+        if args.explain:
+            print("\n".join("  " + line for line in text.explain_lines(t)))
+    if len(trajs) > 1:
+        print(text.summary_line(trajs))
+    print(f"program ({args.mode} mode):")
+    print("\n".join("  " + line for line in to_text(program).splitlines()))
+    return 0
+
+
+def _add_eval(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", help="program file")
+    p.add_argument("--per-corner", type=int, default=25, help="starts per goal corner (default 25)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the starts (default 0)")
+    p.add_argument("--mode", choices=("once", "cyclic"), default="once")
+    p.add_argument("--workers", type=int, default=0, help="processes (default: automatic)")
+    p.add_argument("--json", action="store_true", help="one JSON document on stdout")
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    import json
+
+    from leaps_mj.search.evaluate import EvalConfig, evaluate
+    from leaps_mj.viz.text import eval_lines
+
+    try:
+        program = _read_program(args.file)
+        cfg = EvalConfig(
+            per_corner=args.per_corner, seed=args.seed, mode=args.mode, workers=args.workers
+        )
+    except ParseError as e:
+        return _fail_parse(e)
+    except ValueError as e:
+        print(f"leaps-mj eval: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    report = evaluate(program, cfg)
+    if args.json:
+        print(json.dumps(report.to_json()))
+    else:
+        print(
+            f"{args.file}: {args.per_corner} starts per corner, seed {args.seed}, {args.mode} mode"
+        )
+        print("\n".join(eval_lines(report)))
+    return 0
+
+
 # --- registry (name -> help, add-arguments, run); stages add their commands below ---------------
 
 Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
@@ -76,6 +214,8 @@ Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argpar
 COMMANDS: dict[str, Command] = {
     "check": ("parse a program file strictly and print its canonical form", _add_check, _cmd_check),
     "simplify": ("apply the readability rewrites and report them", _add_simplify, _cmd_simplify),
+    "run": ("run a program on the arena: score, explain, render, log", _add_run, _cmd_run),
+    "eval": ("evaluate a program on the same starts for every goal corner", _add_eval, _cmd_eval),
     # @commands: new sub-commands go here, in pipeline order
 }
 

@@ -1,0 +1,1 @@
+"""Search: the evaluation yardstick, the latent-program env, PPO, CEM."""

@@ -1,0 +1,200 @@
+"""The yardstick: a program on the same starts for every goal corner (common random numbers)."""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from multiprocessing import get_all_start_methods, get_context
+
+import numpy as np
+
+from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.interpreter import MODES
+from leaps_mj.dsl.printer import to_text
+from leaps_mj.search.paths import RoundedBox, shortest_path_to_box
+from leaps_mj.sim.arena import Layout, goal_distance, load_arena
+from leaps_mj.sim.rollout import SCHEMA_VERSION, rollout
+
+GOAL_BONUS = 50.0
+POTENTIAL_SCALE = 10.0
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How a program is evaluated."""
+
+    per_corner: int = 25
+    """Start states per goal corner."""
+    seed: int = 0
+    """Seeds the starts: the same seed gives every program the same starts."""
+    mode: str = "once"
+    """``once`` or ``cyclic`` program semantics."""
+    workers: int = 0
+    """Processes; 0 picks one per core when there are enough episodes to pay for starting them."""
+
+    def __post_init__(self) -> None:
+        if self.per_corner < 1:
+            raise ValueError(f"per_corner must be >= 1, got {self.per_corner}")
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+
+
+@dataclass(frozen=True)
+class EpisodeScore:
+    goal: tuple[float, float]
+    start: tuple[float, float, float]
+    episode_return: float
+    success: bool
+    crashed: bool
+    steps: int
+    return_bound: float  # 50 + 10 x start distance to the goal point
+    path_length: float
+    shortest_path: float  # collision-free, from the start to the goal region
+
+
+@dataclass(frozen=True)
+class Summary:
+    episodes: int
+    success_rate: float
+    mean_return: float
+    std_return: float
+    mean_return_fraction: float  # mean of return / its upper bound
+    path_ratio: float | None  # successful episodes: mean path length / shortest path
+
+
+def return_bound(start: tuple[float, ...], goal: tuple[float, float]) -> float:
+    """Upper bound of an episode's return: the bonus plus the whole potential."""
+    return GOAL_BONUS + POTENTIAL_SCALE * goal_distance(start[0], start[1], goal)
+
+
+def shortest_path(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> float:
+    """Shortest collision-free path of the disc's centre from ``start`` to the goal region.
+
+    The obstacle is grown by the agent's radius (rounded corners); the goal region is clipped to
+    where the centre can be (the walls keep it one radius in). Exact for one obstacle.
+    """
+    if len(layout.obstacles) != 1:
+        raise ValueError("shortest_path handles arenas with exactly one obstacle")
+    b = layout.obstacles[0]
+    r, h = layout.agent_radius, layout.goal_half_size
+    obstacle = _rounded(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy, r)
+    lo = (max(goal[0] - h, layout.xmin + r), max(goal[1] - h, layout.ymin + r))
+    hi = (min(goal[0] + h, layout.xmax - r), min(goal[1] + h, layout.ymax - r))
+    return shortest_path_to_box(start[:2], lo, hi, obstacle)
+
+
+_ROUNDED: dict[tuple[float, ...], RoundedBox] = {}
+
+
+def _rounded(x0: float, y0: float, x1: float, y1: float, r: float) -> RoundedBox:
+    key = (x0, y0, x1, y1, r)
+    if key not in _ROUNDED:
+        _ROUNDED[key] = RoundedBox((x0, y0), (x1, y1), r)
+    return _ROUNDED[key]
+
+
+def corner_starts(layout: Layout, cfg: EvalConfig) -> list[tuple[tuple[float, float], tuple]]:
+    """(goal, start) pairs: ``per_corner`` starts for each corner, from (seed, corner) streams."""
+    from leaps_mj.sim.starts import sample_start
+
+    pairs = []
+    for c, goal in enumerate(layout.goals):
+        rng = np.random.default_rng([cfg.seed, c])
+        pairs += [(goal, sample_start(rng, goal, layout)) for _ in range(cfg.per_corner)]
+    return pairs
+
+
+def _score(program: Program, pairs, mode: str) -> list[EpisodeScore]:
+    from leaps_mj.sim.env import ArenaEnv
+
+    env = ArenaEnv(obs_mode="vector")
+    layout = env.layout
+    out = []
+    for goal, start in pairs:
+        t = rollout(program, env, goal=goal, start=start, mode=mode)
+        out.append(
+            EpisodeScore(
+                goal=tuple(goal),
+                start=tuple(start),
+                episode_return=t.episode_return,
+                success=t.success,
+                crashed=t.crashed,
+                steps=t.steps,
+                return_bound=return_bound(start, goal),
+                path_length=t.path_length,
+                shortest_path=shortest_path(start, goal, layout),
+            )
+        )
+    return out
+
+
+def summarize(scores: list[EpisodeScore]) -> Summary:
+    rets = np.array([s.episode_return for s in scores])
+    fracs = np.array([s.episode_return / s.return_bound for s in scores])
+    ok = [s for s in scores if s.success]
+    ratio = float(np.mean([s.path_length / s.shortest_path for s in ok])) if ok else None
+    return Summary(
+        episodes=len(scores),
+        success_rate=float(np.mean([s.success for s in scores])) if scores else math.nan,
+        mean_return=float(rets.mean()) if scores else math.nan,
+        std_return=float(rets.std()) if scores else math.nan,
+        mean_return_fraction=float(fracs.mean()) if scores else math.nan,
+        path_ratio=ratio,
+    )
+
+
+@dataclass(frozen=True)
+class EvalReport:
+    program: str
+    config: EvalConfig
+    episodes: list[EpisodeScore]
+
+    def per_corner(self) -> dict[tuple[float, float], Summary]:
+        corners: dict[tuple[float, float], list[EpisodeScore]] = {}
+        for s in self.episodes:
+            corners.setdefault(s.goal, []).append(s)
+        return {g: summarize(v) for g, v in corners.items()}
+
+    def overall(self) -> Summary:
+        return summarize(self.episodes)
+
+    def to_json(self) -> dict:
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "program": self.program,
+            "config": asdict(self.config),
+            "mode": self.config.mode,
+            "corners": [
+                {"goal": list(g), **asdict(s)} for g, s in sorted(self.per_corner().items())
+            ],
+            "overall": asdict(self.overall()),
+            "episodes": [asdict(s) for s in self.episodes],
+        }
+
+
+def evaluate(program: Program, cfg: EvalConfig | None = None) -> EvalReport:
+    """Runs ``program`` from ``per_corner`` starts for every goal corner and scores each episode.
+
+    Episodes are split across processes (one per core) when there are enough of them; the
+    result does not depend on how many processes ran it.
+    """
+    cfg = cfg or EvalConfig()
+    layout = load_arena().layout
+    pairs = corner_starts(layout, cfg)
+    # ~1,000 episodes/s on one core: below a few thousand, starting processes costs more.
+    workers = cfg.workers or ((os.cpu_count() or 1) if len(pairs) >= 2000 else 1)
+    workers = max(1, min(workers, len(pairs)))
+    if workers == 1:
+        scores = _score(program, pairs, cfg.mode)
+    else:
+        chunks = [pairs[i::workers] for i in range(workers)]
+        # fork: workers inherit the loaded modules (and need no __main__ guard in the caller).
+        method = "fork" if "fork" in get_all_start_methods() else "spawn"
+        with ProcessPoolExecutor(workers, mp_context=get_context(method)) as pool:
+            parts = list(pool.map(_score, [program] * workers, chunks, [cfg.mode] * workers))
+        scores = [None] * len(pairs)
+        for i, part in enumerate(parts):
+            scores[i::workers] = part
+    return EvalReport(to_text(program), cfg, scores)

@@ -1,0 +1,185 @@
+"""Renders a recorded trajectory to frames and video (EGL offscreen, top camera, trail, caption)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from leaps_mj.sim.arena import Arena, load_arena
+from leaps_mj.sim.rollout import Trajectory
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """How a trajectory becomes frames."""
+
+    size: int = 384
+    """Side of the square arena view in pixels (even, at most the model's offscreen size)."""
+    caption_height: int = 32
+    """Pixels of the caption bar under the view (the statement that runs); 0 for none."""
+    frames_per_step: int = 8
+    """Frames per primitive, taken evenly from its recorded substeps, so motion looks smooth."""
+    fps: int = 24
+    trail_width: float = 0.005
+    """Width of the drawn path in arena units."""
+    hold_frames: int = 12
+    """Extra copies of the last frame, so the end is visible before the video stops."""
+
+
+TRAIL_RGBA = np.array([0.1, 0.3, 0.9, 0.9], np.float32)
+
+
+def frame_poses(traj: Trajectory, frames_per_step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Poses to draw, one a frame, and the step each frame belongs to (-1 for the start frame).
+
+    A step contributes ``frames_per_step`` poses sampled evenly from its recorded substeps (the
+    last one is the step's end pose); without substeps, poses are interpolated along the
+    unicycle's turn-then-move.
+    """
+    poses = [traj.poses[0]]
+    steps = [-1]
+    for i in range(traj.steps):
+        sub = traj.substeps[i] if traj.substeps is not None else None
+        if sub is None or len(sub) == 0:
+            a, b = traj.poses[i], traj.poses[i + 1]
+            sub = np.linspace(a, b, frames_per_step + 1)[1:]
+        idx = np.linspace(0, len(sub) - 1, frames_per_step).round().astype(int)
+        picked = np.asarray(sub)[idx]
+        picked[-1] = traj.poses[i + 1]
+        poses.extend(picked)
+        steps.extend([i] * frames_per_step)
+    return np.asarray(poses), np.asarray(steps)
+
+
+class _Painter:
+    """Holds the renderer and data for one arena; draws one frame per pose."""
+
+    def __init__(self, arena: Arena, cfg: RenderConfig):
+        m = arena.model
+        size = min(cfg.size, m.vis.global_.offwidth, m.vis.global_.offheight) // 2 * 2
+        self.arena = arena
+        self.cfg = cfg
+        self.data = arena.make_data()
+        self.renderer = mujoco.Renderer(m, size, size)
+        self.font = ImageFont.load_default(size=max(10, cfg.caption_height // 2))
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def frame(self, pose: np.ndarray, goal: tuple[float, float], trail: np.ndarray, caption: str):
+        d = self.data
+        d.qpos[:3] = pose
+        d.mocap_pos[self.arena.goal_mocap, :2] = goal
+        mujoco.mj_forward(self.arena.model, d)
+        self.renderer.update_scene(d, camera=self.arena.camera)
+        scene = self.renderer.scene
+        z = 0.05  # above the walls, so the trail is never hidden
+        for a, b in zip(trail[:-1], trail[1:], strict=True):
+            if scene.ngeom >= scene.maxgeom or np.allclose(a[:2], b[:2]):
+                continue
+            g = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(
+                g,
+                mujoco.mjtGeom.mjGEOM_CAPSULE,
+                np.zeros(3),
+                np.zeros(3),
+                np.eye(3).ravel(),
+                TRAIL_RGBA,
+            )
+            mujoco.mjv_connector(
+                g,
+                mujoco.mjtGeom.mjGEOM_CAPSULE,
+                self.cfg.trail_width,
+                np.array([a[0], a[1], z]),
+                np.array([b[0], b[1], z]),
+            )
+            scene.ngeom += 1
+        view = self.renderer.render()
+        if self.cfg.caption_height <= 0:
+            return view
+        h = self.cfg.caption_height // 2 * 2
+        img = Image.new("RGB", (view.shape[1], view.shape[0] + h), (20, 20, 24))
+        img.paste(Image.fromarray(view), (0, 0))
+        ImageDraw.Draw(img).text(
+            (8, view.shape[0] + h // 4), caption, fill=(240, 240, 240), font=self.font
+        )
+        return np.asarray(img)
+
+
+def _caption(traj: Trajectory, step: int) -> str:
+    if step < 0:
+        return f"start  ({traj.start[0]:.2f}, {traj.start[1]:.2f})  goal {traj.goal}"
+    text = f"step {step + 1}  {traj.statement(step)}"
+    if step == traj.steps - 1:
+        text += "  -> " + traj.outcome
+    return text
+
+
+def render_frames(
+    traj: Trajectory, cfg: RenderConfig | None = None, arena: Arena | None = None
+) -> Iterator[np.ndarray]:
+    """Yields RGB frames (uint8, H x W x 3) replaying ``traj``; the env is not involved."""
+    cfg = cfg or RenderConfig()
+    painter = _Painter(arena or load_arena(), cfg)
+    try:
+        poses, steps = frame_poses(traj, cfg.frames_per_step)
+        frame = None
+        for k, (pose, step) in enumerate(zip(poses, steps, strict=True)):
+            frame = painter.frame(pose, traj.goal, poses[: k + 1], _caption(traj, int(step)))
+            yield frame
+        for _ in range(cfg.hold_frames if frame is not None else 0):
+            yield frame
+    finally:
+        painter.close()
+
+
+def expected_frames(traj: Trajectory, cfg: RenderConfig | None = None) -> int:
+    cfg = cfg or RenderConfig()
+    return 1 + traj.steps * cfg.frames_per_step + cfg.hold_frames
+
+
+def write_video(
+    traj: Trajectory, path: str | Path, cfg: RenderConfig | None = None, arena: Arena | None = None
+) -> Path:
+    """Writes ``traj`` as .mp4 (libx264 via imageio-ffmpeg) or .gif; returns the path.
+
+    The file appears complete or not at all: frames go to a temporary file that is renamed.
+    """
+    import imageio.v2 as imageio
+
+    cfg = cfg or RenderConfig()
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise ValueError(f"{path}: video must end in .mp4 or .gif, not {suffix or 'nothing'!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{suffix}")
+    frames = render_frames(traj, cfg, arena)
+    if suffix == ".mp4":
+        writer = imageio.get_writer(
+            tmp, fps=cfg.fps, codec="libx264", macro_block_size=1, quality=7, pixelformat="yuv420p"
+        )
+    else:
+        writer = imageio.get_writer(tmp, mode="I", duration=1000 / cfg.fps, loop=0)
+    try:
+        for f in frames:
+            writer.append_data(f)
+    finally:
+        writer.close()
+    tmp.replace(path)
+    return path
+
+
+def write_still(traj: Trajectory, path: str | Path, cfg: RenderConfig | None = None) -> Path:
+    """Writes the last frame of ``traj`` (the whole path drawn) as a PNG."""
+    cfg = cfg or RenderConfig()
+    *_, last = render_frames(traj, RenderConfig(**{**cfg.__dict__, "hold_frames": 0}))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(last).save(path)
+    return path

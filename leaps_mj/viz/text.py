@@ -1,0 +1,101 @@
+"""Text and JSON views of recorded episodes and evaluations, for people and for machines."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from leaps_mj.sim.rollout import SCHEMA_VERSION, Trajectory
+
+PART_LABELS = {
+    "reward/potential": "potential",
+    "reward/goal": "goal",
+    "reward/crash": "crash",
+    "reward/bounce": "bounce",
+    "reward/idle": "idle",
+}
+
+
+def _pose(p: Sequence[float]) -> str:
+    return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
+
+
+def episode_lines(traj: Trajectory, n: int | None = None) -> list[str]:
+    """Start, goal, final pose, return, outcome and steps of one episode."""
+    head = f"episode {n}: " if n is not None else ""
+    goal = ", ".join(f"{v:g}" for v in traj.goal)
+    return [
+        f"{head}start {_pose(traj.start)}  goal ({goal})",
+        f"  final {_pose(traj.final)}  return {traj.episode_return:.3f}  {traj.outcome}"
+        f"  steps {traj.steps} ({traj.steps_in_control} in control flow)  end {traj.end}",
+    ]
+
+
+def explain_lines(traj: Trajectory) -> list[str]:
+    """One line per step: statement, source line, the conditions that led there, reward parts."""
+    if traj.trace is None:
+        raise ValueError("the trajectory was recorded without explanation (explain=False)")
+    out = []
+    for i, rec in enumerate(traj.trace):
+        a = rec.action
+        text = f"step {i + 1:>2}  line {a.line:>2}  {a.kind.name} {a.param:.3f}"
+        if rec.because:
+            text += "  because " + "; ".join(c.explain() for c in rec.because)
+        parts = [
+            f"{PART_LABELS[k]} {v[i]:+.2f}"
+            for k, v in traj.reward_parts.items()
+            if abs(v[i]) >= 0.005
+        ]
+        text += f"  | reward {traj.rewards[i]:+.2f}" + (f" ({', '.join(parts)})" if parts else "")
+        out.append(text)
+    return out
+
+
+def summary(trajs: Sequence[Trajectory]) -> dict[str, float]:
+    rets = np.array([t.episode_return for t in trajs], float)
+    return {
+        "episodes": len(trajs),
+        "success_rate": float(np.mean([t.success for t in trajs])) if trajs else 0.0,
+        "mean_return": float(rets.mean()) if trajs else 0.0,
+        "std_return": float(rets.std()) if trajs else 0.0,
+    }
+
+
+def summary_line(trajs: Sequence[Trajectory]) -> str:
+    s = summary(trajs)
+    return (
+        f"{s['episodes']} episodes: success {100 * s['success_rate']:.1f}%  "
+        f"return {s['mean_return']:.3f} +- {s['std_return']:.3f}"
+    )
+
+
+def run_document(trajs: Sequence[Trajectory], mode: str, program: str) -> dict:
+    """The ``leaps-mj run --json`` document."""
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "mode": mode,
+        "program": program,
+        "episodes": [t.to_json() for t in trajs],
+        "summary": summary(trajs),
+    }
+
+
+def eval_lines(report) -> list[str]:
+    """A table of an EvalReport: per corner and overall."""
+    head = ("goal", "n", "success", "return", "of bound", "path/shortest")
+    widths = (10, 4, 7, 15, 8, 13)
+    rows = ["  ".join(f"{h:>{w}}" for h, w in zip(head, widths, strict=True))]
+
+    def row(name: str, s) -> str:
+        ratio = f"{s.path_ratio:.3f}" if s.path_ratio is not None else "-"
+        return (
+            f"{name:>10}  {s.episodes:>4}  {100 * s.success_rate:>6.1f}%  "
+            f"{s.mean_return:>7.2f} +- {s.std_return:<5.2f}  {s.mean_return_fraction:>8.3f}  "
+            f"{ratio:>13}"
+        )
+
+    for goal, s in sorted(report.per_corner().items()):
+        rows.append(row(f"({goal[0]:g}, {goal[1]:g})", s))
+    rows.append(row("overall", report.overall()))
+    return rows

@@ -1,0 +1,67 @@
+"""Video rendering replays a stored trajectory: frame count, motion, captions, file formats."""
+
+from __future__ import annotations
+
+import math
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from leaps_mj.dsl.parser import parse
+from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.rollout import rollout
+from leaps_mj.viz.render import RenderConfig, expected_frames, frame_poses, write_still, write_video
+
+PROGRAM = parse("TURN 0.4; MOVE 0.3; TURN -0.8; MOVE 0.2")
+
+
+@pytest.fixture(scope="module")
+def traj():
+    env = ArenaEnv(obs_mode="vector", record_substeps=True)
+    return rollout(PROGRAM, env, start=(0.2, 0.2, 0.0), goal=(1.0, 1.0), explain=True)
+
+
+def test_frames_follow_the_substeps(traj):
+    poses, steps = frame_poses(traj, 8)
+    assert len(poses) == 1 + 8 * traj.steps
+    assert list(steps[:9]) == [-1] + [0] * 8
+    np.testing.assert_allclose(poses[8], traj.poses[1])
+    np.testing.assert_allclose(poses[-1], traj.poses[-1])
+    # Mid-MOVE frames lie between the MOVE's ends.
+    mid = poses[8 + 4]
+    assert traj.poses[1][0] < mid[0] < traj.poses[2][0]
+
+
+def test_mp4_has_the_expected_frames_and_they_move(traj, tmp_path):
+    cfg = RenderConfig(size=128, caption_height=24, frames_per_step=4, hold_frames=2)
+    path = write_video(traj, tmp_path / "run.mp4", cfg)
+    frames = list(iio.imiter(path))
+    assert len(frames) == expected_frames(traj, cfg) == 1 + 4 * 4 + 2
+    assert frames[0].shape == (128 + 24, 128, 3)
+    assert not np.array_equal(frames[0], frames[8])  # the agent moved
+    diffs = [
+        np.abs(a.astype(int) - b.astype(int)).mean()
+        for a, b in zip(frames[:-1], frames[1:], strict=True)
+    ]
+    assert sum(d > 0.05 for d in diffs) >= 8
+    assert not list(tmp_path.glob(".*tmp*"))  # written atomically
+
+
+def test_gif_and_still(traj, tmp_path):
+    cfg = RenderConfig(size=96, caption_height=0, frames_per_step=2, hold_frames=0)
+    gif = write_video(traj, tmp_path / "run.gif", cfg)
+    assert gif.stat().st_size > 0
+    png = write_still(traj, tmp_path / "still.png", cfg)
+    img = iio.imread(png)
+    assert img.shape == (96, 96, 3)
+    with pytest.raises(ValueError, match="must end in .mp4 or .gif"):
+        write_video(traj, tmp_path / "run.avi", cfg)
+
+
+def test_rendering_does_not_touch_the_env(tmp_path):
+    env = ArenaEnv(obs_mode="vector", record_substeps=True)
+    t = rollout(PROGRAM, env, start=(0.2, 0.2, math.pi / 2), goal=(0.0, 1.0))
+    before = env.data.qpos.copy()
+    write_video(t, tmp_path / "a.mp4", RenderConfig(size=64, frames_per_step=1, hold_frames=0))
+    np.testing.assert_array_equal(env.data.qpos, before)

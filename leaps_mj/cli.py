@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -106,7 +107,11 @@ def _add_run(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--explain", action="store_true", help="one line per step: why it ran")
     p.add_argument("--json", action="store_true", help="one JSON document on stdout")
-    p.add_argument("--video", metavar="PATH", help="render to .mp4 or .gif (episode i > 1: PATH_i)")
+    p.add_argument(
+        "--video",
+        metavar="PATH",
+        help="render to .mp4 or .gif, or the final frame to .png (episode i > 1: PATH_i)",
+    )
     p.add_argument("--rrd", metavar="PATH", help="Rerun recording of all episodes")
 
 
@@ -143,12 +148,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"{args.file}: {e}", file=sys.stderr)
         return EXIT_USAGE
     if args.video:
-        from leaps_mj.viz.render import write_video
+        from leaps_mj.viz.render import write_still, write_video
 
         base = Path(args.video)
+        write = write_still if base.suffix.lower() == ".png" else write_video
         for i, t in enumerate(trajs):
             path = base if i == 0 else base.with_name(f"{base.stem}_{i + 1}{base.suffix}")
-            write_video(t, path, arena=env.arena)
+            write(t, path)
             if not args.json:
                 print(f"video: {path}", file=sys.stderr)
     if args.rrd:
@@ -230,7 +236,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return COMMANDS[args.command][2](args)
+    try:
+        return COMMANDS[args.command][2](args)
+    except BrokenPipeError:  # e.g. `leaps-mj run ... | head`: the reader left, not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

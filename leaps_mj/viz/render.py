@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import mujoco
@@ -175,10 +175,12 @@ def write_video(
     return path
 
 
-def write_still(traj: Trajectory, path: str | Path, cfg: RenderConfig | None = None) -> Path:
+def write_still(
+    traj: Trajectory, path: str | Path, cfg: RenderConfig | None = None, arena: Arena | None = None
+) -> Path:
     """Writes the last frame of ``traj`` (the whole path drawn) as a PNG."""
     cfg = cfg or RenderConfig()
-    *_, last = render_frames(traj, RenderConfig(**{**cfg.__dict__, "hold_frames": 0}))
+    *_, last = render_frames(traj, replace(cfg, hold_frames=0), arena)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(last).save(path)

@@ -1,0 +1,298 @@
+"""The arena: the compiled MuJoCo model, its named ids (resolved once) and its plane geometry."""
+
+from __future__ import annotations
+
+import functools
+import importlib.resources
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+
+ARENA_XML = "arena.xml"
+"""File name of the base arena inside the package's ``assets/`` folder."""
+
+# Named elements the code relies on; arena.xml defines each of them.
+AGENT_GEOM = "agent"
+JOINTS = ("x", "y", "yaw")
+OBSTACLE_BODY = "obstacles"
+GOAL_BODY = "goals"
+GOAL_MOCAP = "goal"
+WALLS = ("wall_left", "wall_right", "wall_bottom", "wall_top")
+SENSOR_OBSTACLE = "touch_obstacle"
+SENSOR_WALL = "touch_wall"
+CAMERA = "top"
+
+
+class ArenaFileError(ValueError):
+    """An arena MJCF file that MuJoCo cannot load, or that lacks an element the code needs."""
+
+
+def asset_path(name: str = ARENA_XML) -> Path:
+    """Path of a packaged asset (``leaps_mj/assets/<name>``), found through importlib.resources."""
+    return Path(str(importlib.resources.files("leaps_mj") / "assets" / name))
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned obstacle in the plane: centre (cx, cy), half-sizes (hx, hy)."""
+
+    cx: float
+    cy: float
+    hx: float
+    hy: float
+
+    def distance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the box's surface; 0 inside."""
+        dx = abs(x - self.cx) - self.hx
+        dy = abs(y - self.cy) - self.hy
+        if dx <= 0.0 and dy <= 0.0:
+            return 0.0
+        return math.hypot(max(dx, 0.0), max(dy, 0.0))
+
+    def contains(self, x: float, y: float) -> bool:
+        return abs(x - self.cx) < self.hx and abs(y - self.cy) < self.hy
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The arena's geometry in the plane, read from a compiled model (arena.xml is the source).
+
+    Attributes:
+        xmin, xmax, ymin, ymax: The walls' inner faces (the unit square in the base arena).
+        obstacles: The obstacle boxes (geoms of the ``obstacles`` body).
+        goals: The goal corners (sites of the ``goals`` body), drawn from when no goal is fixed.
+        goal_half_size: Half-size of a goal region: reached when abs(x - gx) and abs(y - gy) are
+            both below it.
+        agent_radius: Radius of the agent's disc.
+    """
+
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+    obstacles: tuple[Box, ...]
+    goals: tuple[tuple[float, float], ...]
+    goal_half_size: float
+    agent_radius: float
+
+    def obstacle_distance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the nearest obstacle surface; 0 inside one (NEAR_OBSTACLE)."""
+        return min((b.distance(x, y) for b in self.obstacles), default=math.inf)
+
+    def border_distance(self, x: float, y: float) -> float:
+        """Perpendicular distance from (x, y) to the nearest wall face (NEAR_BORDER)."""
+        return max(min(x - self.xmin, self.xmax - x, y - self.ymin, self.ymax - y), 0.0)
+
+    def in_goal(self, x: float, y: float, goal: tuple[float, float]) -> bool:
+        """Whether (x, y) lies in the goal region around ``goal``."""
+        h = self.goal_half_size
+        return abs(x - goal[0]) < h and abs(y - goal[1]) < h
+
+    def in_arena(self, x: float, y: float) -> bool:
+        return self.xmin <= x <= self.xmax and self.ymin <= y <= self.ymax
+
+    def free_run(self, x: float, y: float, ux: float, uy: float) -> float:
+        """How far the centre can travel from (x, y) along the unit vector (ux, uy) before the
+        disc could touch a wall or an obstacle; 0 when it already touches one.
+
+        Exact for the walls, conservative for obstacles (each is grown by the radius into a
+        square, whose corners reach further than the true rounded ones). It decides only how
+        many substeps may be integrated in one call; MuJoCo's contacts still decide the motion.
+        """
+        r = self.agent_radius
+        lo_x, hi_x = self.xmin + r, self.xmax - r
+        lo_y, hi_y = self.ymin + r, self.ymax - r
+        if not (lo_x < x < hi_x and lo_y < y < hi_y):
+            return 0.0
+        t = math.inf
+        if ux > 0.0:
+            t = (hi_x - x) / ux
+        elif ux < 0.0:
+            t = (lo_x - x) / ux
+        if uy > 0.0:
+            t = min(t, (hi_y - y) / uy)
+        elif uy < 0.0:
+            t = min(t, (lo_y - y) / uy)
+        for b in self.obstacles:
+            x0, x1 = b.cx - b.hx - r, b.cx + b.hx + r
+            y0, y1 = b.cy - b.hy - r, b.cy + b.hy + r
+            if x0 <= x <= x1 and y0 <= y <= y1:
+                return 0.0
+            enter, leave = -math.inf, math.inf
+            for p, u, lo, hi in ((x, ux, x0, x1), (y, uy, y0, y1)):
+                if u == 0.0:
+                    if not lo <= p <= hi:
+                        enter = math.inf
+                    continue
+                a, c = (lo - p) / u, (hi - p) / u
+                enter, leave = max(enter, min(a, c)), min(leave, max(a, c))
+            if enter <= leave and enter >= 0.0:
+                t = min(t, enter)
+        return t
+
+
+def goal_distance(x: float, y: float, goal: tuple[float, float]) -> float:
+    """Euclidean distance from the centre to the goal point (NEAR_GOAL)."""
+    return math.hypot(goal[0] - x, goal[1] - y)
+
+
+def facing_error(x: float, y: float, theta: float, goal: tuple[float, float]) -> float:
+    """Absolute angle in [0, pi] between the heading and the direction to the goal (FACING_GOAL)."""
+    return abs(math.remainder(math.atan2(goal[1] - y, goal[0] - x) - theta, math.tau))
+
+
+def wrap_angle(theta: float) -> float:
+    """Wraps an angle into [-pi, pi]."""
+    return math.remainder(theta, math.tau)
+
+
+class Arena:
+    """A compiled arena model with its named ids resolved once, shared by the envs that use it.
+
+    The model is never modified after construction (the goal marker is a mocap body, set in
+    ``MjData``), so one Arena can serve many envs, each with its own ``MjData``.
+
+    Attributes:
+        model: The compiled ``mujoco.MjModel``.
+        layout: The plane geometry read from it.
+        timestep: The integration step (s).
+        sensor_obstacle, sensor_wall: ``sensordata`` indices of the agent/obstacle and agent/walls
+            contact counts.
+        camera: Id of the top camera.
+        goal_mocap: Mocap index of the goal marker.
+    """
+
+    def __init__(self, model: mujoco.MjModel, source: str = "<model>"):
+        self.model = model
+        self.source = source
+        try:
+            self._resolve(model)
+        except KeyError as err:
+            raise ArenaFileError(f"{source}: missing element the arena needs: {err}") from err
+
+    def _resolve(self, m: mujoco.MjModel) -> None:
+        for i, name in enumerate(JOINTS):
+            j = m.joint(name)
+            if int(j.qposadr[0]) != i or int(j.dofadr[0]) != i:
+                raise ArenaFileError(f"{self.source}: joint {name!r} must be qpos/qvel entry {i}")
+        if m.nq != 3 or m.nv != 3:
+            raise ArenaFileError(f"{self.source}: the agent must be the only moving body")
+        self.timestep = float(m.opt.timestep)
+        self.sensor_obstacle = int(m.sensor_adr[m.sensor(SENSOR_OBSTACLE).id])
+        self.sensor_wall = int(m.sensor_adr[m.sensor(SENSOR_WALL).id])
+        self.camera = m.camera(CAMERA).id
+        self.goal_mocap = int(m.body_mocapid[m.body(GOAL_MOCAP).id])
+        self.agent_geom = m.geom(AGENT_GEOM).id
+        self.layout = _read_layout(m, self.source)
+
+    def make_data(self) -> mujoco.MjData:
+        """A fresh ``MjData`` for this model (costs ~0.5 ms: create once per env and reuse)."""
+        return mujoco.MjData(self.model)
+
+
+def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
+    left, right, bottom, top = (m.geom(name) for name in WALLS)
+    obstacle_body = m.body(OBSTACLE_BODY).id
+    obstacles = []
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] != obstacle_body:
+            continue
+        if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or abs(m.geom_quat[g][0]) != 1.0:
+            raise ArenaFileError(f"{source}: obstacle geom {g} must be an axis-aligned box")
+        (cx, cy, _), (hx, hy, _) = m.geom_pos[g], m.geom_size[g]
+        obstacles.append(Box(float(cx), float(cy), float(hx), float(hy)))
+    goal_body = m.body(GOAL_BODY).id
+    goals = tuple(
+        (float(m.site_pos[s][0]), float(m.site_pos[s][1]))
+        for s in range(m.nsite)
+        if m.site_bodyid[s] == goal_body
+    )
+    if not goals:
+        raise ArenaFileError(f"{source}: the {GOAL_BODY!r} body has no goal sites")
+    agent = m.geom(AGENT_GEOM)
+    return Layout(
+        xmin=float(left.pos[0] + left.size[0]),
+        xmax=float(right.pos[0] - right.size[0]),
+        ymin=float(bottom.pos[1] + bottom.size[1]),
+        ymax=float(top.pos[1] - top.size[1]),
+        obstacles=tuple(obstacles),
+        goals=goals,
+        goal_half_size=float(m.site(GOAL_MOCAP).size[0]),
+        agent_radius=float(agent.size[0]),
+    )
+
+
+def load_spec(path: str | Path | None = None) -> mujoco.MjSpec:
+    """Parses an arena MJCF file (default: the packaged arena.xml) into an editable MjSpec.
+
+    Raises:
+        FileNotFoundError: The file does not exist (the message names the path).
+        ArenaFileError: MuJoCo cannot parse it (the message names the path and MuJoCo's error).
+    """
+    path = Path(path) if path is not None else asset_path()
+    if not path.is_file():
+        raise FileNotFoundError(f"arena file not found: {path}")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as err:
+        raise ArenaFileError(f"cannot load arena {path}: {err}") from err
+
+
+def compile_spec(spec: mujoco.MjSpec, source: str) -> Arena:
+    """Compiles an (edited) arena spec into an Arena."""
+    try:
+        model = spec.compile()
+    except ValueError as err:
+        raise ArenaFileError(f"cannot compile arena {source}: {err}") from err
+    return Arena(model, source)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(path: str) -> Arena:
+    return compile_spec(load_spec(path), path)
+
+
+def load_arena(path: str | Path | None = None) -> Arena:
+    """The arena of an MJCF file, default the packaged ``assets/arena.xml`` (cached per path)."""
+    return _load_cached(str(Path(path) if path is not None else asset_path()))
+
+
+def build_arena(
+    extra_obstacles: Sequence[Box] = (),
+    goals: Sequence[tuple[float, float]] | None = None,
+    obstacle: Box | None = None,
+    base: str | Path | None = None,
+) -> Arena:
+    """An arena variant made in code from the base model (MjSpec), for generalisation tests.
+
+    Args:
+        extra_obstacles: Boxes added to the ``obstacles`` body (same class as the base obstacle).
+        goals: Replaces the goal corners (the sites random goals are drawn from).
+        obstacle: Replaces the central obstacle's centre and half-sizes.
+        base: The MJCF file to start from (default: the packaged arena.xml).
+    """
+    spec = load_spec(base)
+    height = spec.geom("obstacle").size[2]
+    if obstacle is not None:
+        g = spec.geom("obstacle")
+        g.pos = [obstacle.cx, obstacle.cy, g.pos[2]]
+        g.size = [obstacle.hx, obstacle.hy, height]
+    body, default = spec.body(OBSTACLE_BODY), spec.find_default("obstacle")
+    for i, b in enumerate(extra_obstacles, start=1):
+        body.add_geom(
+            default=default,
+            name=f"obstacle_{i}",
+            pos=[b.cx, b.cy, height],
+            size=[b.hx, b.hy, height],
+        )
+    if goals is not None:
+        goal_body, goal_default = spec.body(GOAL_BODY), spec.find_default("goal")
+        z = spec.site("goal_00").pos[2]
+        for site in list(goal_body.sites):
+            spec.delete(site)
+        for i, (gx, gy) in enumerate(goals):
+            goal_body.add_site(default=goal_default, name=f"goal_{i}", pos=[gx, gy, z])
+    return compile_spec(spec, f"variant of {base or asset_path()}")

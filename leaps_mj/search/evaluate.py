@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -69,6 +70,7 @@ def return_bound(start: tuple[float, ...], goal: tuple[float, float]) -> float:
     return GOAL_BONUS + POTENTIAL_SCALE * goal_distance(start[0], start[1], goal)
 
 
+@functools.lru_cache(maxsize=65536)  # the same starts recur for every program evaluated
 def shortest_path(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> float:
     """Shortest collision-free path of the disc's centre from ``start`` to the goal region.
 
@@ -85,14 +87,9 @@ def shortest_path(start: tuple[float, ...], goal: tuple[float, float], layout: L
     return shortest_path_to_box(start[:2], lo, hi, obstacle)
 
 
-_ROUNDED: dict[tuple[float, ...], RoundedBox] = {}
-
-
+@functools.lru_cache(maxsize=16)
 def _rounded(x0: float, y0: float, x1: float, y1: float, r: float) -> RoundedBox:
-    key = (x0, y0, x1, y1, r)
-    if key not in _ROUNDED:
-        _ROUNDED[key] = RoundedBox((x0, y0), (x1, y1), r)
-    return _ROUNDED[key]
+    return RoundedBox((x0, y0), (x1, y1), r)
 
 
 def corner_starts(layout: Layout, cfg: EvalConfig) -> list[tuple[tuple[float, float], tuple]]:

@@ -7,7 +7,7 @@ Prints, measured in one run:
     every mj_step call made during execution is recorded (its state and nstep) and replayed on
     its own, so the floor is the same physics, contacts included, with nothing around it.
 
-Usage: .venv/bin/python scripts/bench_env.py [--episodes 400] [--seed 0] [--json]
+Usage: .venv/bin/python scripts/bench_env.py [--episodes 100] [--rounds 5] [--json]
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim import primitives
 from leaps_mj.sim.env import ArenaEnv
-from leaps_mj.sim.primitives import DriveConfig
 
 SCHEMA_VERSION = 1
 
@@ -70,61 +69,60 @@ class CallRecorder:
 
 
 def replay_seconds(model: mujoco.MjModel, calls: list[tuple[np.ndarray, int]]) -> float:
-    """Time of the recorded mj_step calls alone (state restores measured and taken off)."""
+    """Time of the recorded mj_step calls alone (the time of the state restores is taken off)."""
     d = mujoco.MjData(model)
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    best_step = best_set = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for state, nstep in calls:
-            mujoco.mj_setState(model, d, state, spec)
-            mujoco.mj_step(model, d, nstep)
-        t1 = time.perf_counter()
-        for state, _nstep in calls:
-            mujoco.mj_setState(model, d, state, spec)
-        t2 = time.perf_counter()
-        best_step, best_set = min(best_step, t1 - t0), min(best_set, t2 - t1)
-    return best_step - best_set
+    t0 = time.perf_counter()
+    for state, nstep in calls:
+        mujoco.mj_setState(model, d, state, spec)
+        mujoco.mj_step(model, d, nstep)
+    t1 = time.perf_counter()
+    for state, _nstep in calls:
+        mujoco.mj_setState(model, d, state, spec)
+    t2 = time.perf_counter()
+    return (t1 - t0) - (t2 - t1)
 
 
-def run_programs(
-    env: ArenaEnv, episodes: int, seed: int, cfg: InterpreterConfig
+def run_episodes(
+    env: ArenaEnv, program: Program, episodes: int, seed: int, cfg: InterpreterConfig
 ) -> tuple[float, int]:
-    """Runs every program from the same starts; returns (seconds in run_program, primitives)."""
+    """Runs ``program`` from seeds seed, seed + 1, ...; returns (seconds in run_program,
+    primitives). Resets are not timed."""
     seconds, prims = 0.0, 0
-    for _name, program in programs():
-        for ep in range(episodes):
-            env.reset(seed=seed + ep)
-            t0 = time.perf_counter()
-            result = run_program(program, env, cfg)
-            seconds += time.perf_counter() - t0
-            prims += result.steps
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        t0 = time.perf_counter()
+        result = run_program(program, env, cfg)
+        seconds += time.perf_counter() - t0
+        prims += result.steps
     return seconds, prims
 
 
-def bench_programs(episodes: int, seed: int, batch: bool) -> dict[str, float]:
-    cfg = InterpreterConfig(mode="cyclic")
-    env = ArenaEnv(obs_mode="vector", drive=DriveConfig(batch_free_space=batch))
-    run_programs(env, max(episodes // 10, 1), seed, cfg)  # warm-up
-    best = None
-    for _ in range(3):
-        seconds, prims = run_programs(env, episodes, seed, cfg)
-        if best is None or seconds < best[0]:
-            best = (seconds, prims)
-    seconds, prims = best
-    # The same episodes once more with every mj_step call recorded, then replayed bare.
-    recorder = CallRecorder(env.model)
-    real, primitives._mj_step = primitives._mj_step, recorder
-    try:
-        run_programs(env, episodes, seed, cfg)
-    finally:
-        primitives._mj_step = real
-    bare = replay_seconds(env.model, recorder.calls)
-    substeps = sum(n for _, n in recorder.calls)
+def bench_programs(episodes: int, seed: int, mode: str, rounds: int) -> dict[str, float]:
+    cfg = InterpreterConfig(mode=mode)
+    env = ArenaEnv(obs_mode="vector")
+    seconds = bare = 0.0
+    prims = substeps = calls = 0
+    for _name, program in programs():
+        # Record every mj_step call of these episodes (state and nstep), to replay them bare.
+        recorder = CallRecorder(env.model)
+        real, primitives._mj_step = primitives._mj_step, recorder
+        try:
+            prims += run_episodes(env, program, episodes, seed, cfg)[1]
+        finally:
+            primitives._mj_step = real
+        # Alternate the two measurements, keeping each one's best: the machine is shared.
+        best_run = best_bare = np.inf
+        for _ in range(rounds):
+            best_run = min(best_run, run_episodes(env, program, episodes, seed, cfg)[0])
+            best_bare = min(best_bare, replay_seconds(env.model, recorder.calls))
+        seconds, bare = seconds + best_run, bare + best_bare
+        substeps += sum(n for _, n in recorder.calls)
+        calls += len(recorder.calls)
     return {
         "primitives": prims,
         "substeps": substeps,
-        "mj_step_calls": len(recorder.calls),
+        "mj_step_calls": calls,
         "seconds": seconds,
         "primitives_per_s": prims / seconds,
         "us_per_primitive": 1e6 * seconds / prims,
@@ -133,24 +131,27 @@ def bench_programs(episodes: int, seed: int, batch: bool) -> dict[str, float]:
     }
 
 
-def bench_steps(steps: int, seed: int) -> dict[str, float]:
+def bench_steps(steps: int, seed: int, rounds: int) -> dict[str, float]:
     env = ArenaEnv(obs_mode="grid")
     rng = np.random.default_rng(seed)
     actions = rng.uniform(env.action_space.low, env.action_space.high, (steps, 2))
-    env.reset(seed=seed)
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    seconds = time.perf_counter() - t0
+    seconds = np.inf
+    for _ in range(rounds):
+        env.reset(seed=seed)
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        seconds = min(seconds, time.perf_counter() - t0)
     return {"steps": steps, "seconds": seconds, "steps_per_s": steps / seconds}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=400, help="episodes per program")
-    parser.add_argument("--steps", type=int, default=20_000, help="env.step calls (grid obs)")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per program")
+    parser.add_argument("--steps", type=int, default=5_000, help="env.step calls (grid obs)")
+    parser.add_argument("--rounds", type=int, default=5, help="repeats; each figure keeps its best")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
@@ -158,14 +159,14 @@ def main() -> None:
         "schema_version": SCHEMA_VERSION,
         "config": vars(args),
         "mujoco": mujoco.__version__,
-        "program_execution": bench_programs(args.episodes, args.seed, batch=True),
-        "program_execution_unbatched": bench_programs(args.episodes, args.seed, batch=False),
-        "env_step_grid": bench_steps(args.steps, args.seed),
+        "program_execution_once": bench_programs(args.episodes, args.seed, "once", args.rounds),
+        "program_execution_cyclic": bench_programs(args.episodes, args.seed, "cyclic", args.rounds),
+        "env_step_grid": bench_steps(args.steps, args.seed, args.rounds),
     }
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    for key in ("program_execution", "program_execution_unbatched"):
+    for key in ("program_execution_once", "program_execution_cyclic"):
         r = result[key]
         print(
             f"{key:28s} {r['primitives_per_s']:9.0f} primitives/s  {r['us_per_primitive']:6.1f} us"

@@ -94,45 +94,6 @@ class Layout:
     def in_arena(self, x: float, y: float) -> bool:
         return self.xmin <= x <= self.xmax and self.ymin <= y <= self.ymax
 
-    def free_run(self, x: float, y: float, ux: float, uy: float) -> float:
-        """How far the centre can travel from (x, y) along the unit vector (ux, uy) before the
-        disc could touch a wall or an obstacle; 0 when it already touches one.
-
-        Exact for the walls, conservative for obstacles (each is grown by the radius into a
-        square, whose corners reach further than the true rounded ones). It decides only how
-        many substeps may be integrated in one call; MuJoCo's contacts still decide the motion.
-        """
-        r = self.agent_radius
-        lo_x, hi_x = self.xmin + r, self.xmax - r
-        lo_y, hi_y = self.ymin + r, self.ymax - r
-        if not (lo_x < x < hi_x and lo_y < y < hi_y):
-            return 0.0
-        t = math.inf
-        if ux > 0.0:
-            t = (hi_x - x) / ux
-        elif ux < 0.0:
-            t = (lo_x - x) / ux
-        if uy > 0.0:
-            t = min(t, (hi_y - y) / uy)
-        elif uy < 0.0:
-            t = min(t, (lo_y - y) / uy)
-        for b in self.obstacles:
-            x0, x1 = b.cx - b.hx - r, b.cx + b.hx + r
-            y0, y1 = b.cy - b.hy - r, b.cy + b.hy + r
-            if x0 <= x <= x1 and y0 <= y <= y1:
-                return 0.0
-            enter, leave = -math.inf, math.inf
-            for p, u, lo, hi in ((x, ux, x0, x1), (y, uy, y0, y1)):
-                if u == 0.0:
-                    if not lo <= p <= hi:
-                        enter = math.inf
-                    continue
-                a, c = (lo - p) / u, (hi - p) / u
-                enter, leave = max(enter, min(a, c)), min(leave, max(a, c))
-            if enter <= leave and enter >= 0.0:
-                t = min(t, enter)
-        return t
-
 
 def goal_distance(x: float, y: float, goal: tuple[float, float]) -> float:
     """Euclidean distance from the centre to the goal point (NEAR_GOAL)."""

@@ -52,30 +52,28 @@ class ObservationBuilder:
             )
         self._obstacle_plane = inside.astype(np.float32)  # (h, w)
         self._goal_key: tuple[float, float] | None = None
-        self._goal_plane = np.zeros((GRID_SIZE, GRID_SIZE), np.float32)
+        self._template = np.zeros(GRID_SHAPE, np.float32)  # the goal-dependent static channels
+        self._template[5] = self._obstacle_plane
 
     def goal_plane(self, goal: tuple[float, float]) -> np.ndarray:
-        """(h, w) marker of the cells whose centre lies in the goal region (cached per goal)."""
-        if goal != self._goal_key:
-            h = self.layout.goal_half_size
-            self._goal_plane = (
-                (np.abs(self._cy[:, None] - goal[1]) < h)
-                & (np.abs(self._cx[None, :] - goal[0]) < h)
-            ).astype(np.float32)
-            self._goal_key = goal
-        return self._goal_plane
+        """(h, w) marker of the cells whose centre lies in the goal region."""
+        h = self.layout.goal_half_size
+        return (
+            (np.abs(self._cy[:, None] - goal[1]) < h) & (np.abs(self._cx[None, :] - goal[0]) < h)
+        ).astype(np.float32)
 
     def grid(self, pose: tuple[float, float, float], goal: tuple[float, float]) -> np.ndarray:
         """The (16, 32, 32) float32 grid; channels as in SPEC.md, 10-15 zero."""
+        if goal != self._goal_key:  # the markers are cached per goal
+            self._template[4] = self.goal_plane(goal)
+            self._goal_key = goal
         x, y, theta = pose
-        obs = np.zeros(GRID_SHAPE, np.float32)
+        obs = self._template.copy()
         planes = (_unit(x), _unit(y), math.cos(theta), math.sin(theta))
         for c, value in enumerate(planes):
-            obs[c] = value
-        obs[4] = self.goal_plane(goal)
-        obs[5] = self._obstacle_plane
+            obs[c].fill(value)
         for c, value in enumerate(features(self.layout, pose, goal), start=6):
-            obs[c] = value
+            obs[c].fill(value)
         return obs
 
     def vector(self, pose: tuple[float, float, float], goal: tuple[float, float]) -> np.ndarray:

@@ -11,8 +11,7 @@ import numpy as np
 
 from leaps_mj.sim.arena import Arena
 
-_mj_step = mujoco.mj_step
-_EPS = 1e-9  # slack on free_run so a batched stretch ends strictly short of any contact
+_mj_step = mujoco.mj_step  # module-level so the benchmark can record the calls
 
 REWARD_PARTS = ("reward/potential", "reward/goal", "reward/crash", "reward/bounce", "reward/idle")
 
@@ -27,11 +26,6 @@ class DriveConfig:
     MOVE d takes ceil(d / 0.01) substeps at d / (substeps * timestep), so it ends exactly at d."""
     turn_rate: float = 10.0
     """Yaw rate of a TURN (rad/s): TURN a takes ceil(|a| / 0.1) substeps."""
-    batch_free_space: bool = True
-    """Integrate the stretch of a MOVE that provably meets nothing (``Layout.free_run``) in one
-    ``mj_step(nstep=k)`` call, and a TURN (a disc turning about its axis cannot start a contact)
-    in one call; near walls and obstacles step one substep at a time and read the contact
-    sensors after each. The result is bit-identical to stepping every substep (tested)."""
     stop_fraction: float = 1e-3
     """A MOVE ends early once a wall has cut its forward speed below this fraction of the
     commanded speed: the wall has stopped it."""
@@ -108,8 +102,9 @@ def execute_primitive(
     The motion is MuJoCo's: the yaw or forward joint velocities are set once and ``mj_step``
     integrates them, contacts included; no pose is written. A MOVE stops at the first substep
     whose contact sensor reports the obstacle (a crash), or once a wall has stopped it; a wall
-    met at an angle makes the frictionless disc slide along it. ``move`` must be >= 0; the caller
-    bounds both values.
+    met at an angle makes the frictionless disc slide along it. A bounce is a MOVE whose velocity
+    a wall changed (stopped or deflected it): leaving a wall the agent rests on is not one.
+    ``move`` must be >= 0; the caller bounds both values.
 
     Args:
         arena: The compiled arena and its ids.
@@ -117,17 +112,16 @@ def execute_primitive(
         move: Distance to drive forward (arena units).
         turn: Angle to turn, counter-clockwise (rad).
         goal: The goal point (gx, gy).
-        drive: Speeds and the batching switch.
+        drive: Speeds.
         reward: Reward weights.
-        record: Keep the pose after every substep in ``substeps`` (steps one substep at a time,
-            which gives the same result as batching).
+        record: Keep the pose after every substep in ``substeps`` (a TURN then goes substep by
+            substep too, with the same result).
     """
     m = arena.model
     qpos, qvel, sens = data.qpos, data.qvel, data.sensordata
     s_obstacle, s_wall = arena.sensor_obstacle, arena.sensor_wall
     dt = arena.timestep
     x0, y0, _ = qpos.tolist()
-    batch = drive.batch_free_space and not record
     trace: list[list[float]] | None = [] if record else None
     n = 0
     crashed = bounced = False
@@ -135,6 +129,7 @@ def execute_primitive(
     if turn != 0.0:
         k = math.ceil(abs(turn) / (drive.turn_rate * dt))
         qvel[2] = turn / (k * dt)
+        # A disc turning about its own axis cannot start a contact: one call integrates it.
         if trace is None:
             _mj_step(m, data, k)
         else:
@@ -145,7 +140,6 @@ def execute_primitive(
         qvel[2] = 0.0
 
     if move > 0.0:
-        layout = arena.layout
         yaw = float(qpos[2])
         ux, uy = math.cos(yaw), math.sin(yaw)
         k = math.ceil(move / (drive.speed * dt))
@@ -154,23 +148,11 @@ def execute_primitive(
         tol = drive.stop_fraction * v
         qvel[0] = cvx
         qvel[1] = cvy
-        left = k
-        while left > 0:
-            if batch:
-                # Substeps that provably touch nothing go to MuJoCo in one call.
-                x, y, _ = qpos.tolist()
-                vx, vy, _ = qvel.tolist()
-                speed = math.hypot(vx, vy)
-                free = layout.free_run(x, y, vx / speed, vy / speed) - _EPS
-                j = min(left, int(free / (speed * dt))) if free > 0.0 else 0
-                if j > 0:
-                    _mj_step(m, data, j)
-                    n += j
-                    left -= j
-                    continue
+        # One substep at a time: the contact sensors are read after each (0.2 us; the step
+        # itself is 2.4-3.4 us), so a crash stops the motion at the substep that touched.
+        for _ in range(k):
             _mj_step(m, data)
             n += 1
-            left -= 1
             if trace is not None:
                 trace.append(qpos.tolist())
             if sens[s_obstacle] > 0.0:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import mujoco
-import numpy as np
 import pytest
 
 from leaps_mj.sim.arena import (
@@ -106,28 +105,3 @@ def test_variants_are_built_in_code():
     assert lay.goals == ((0.5, 0.9), (0.1, 0.5))
     assert arena.model.geom("obstacle_1").id >= 0
     assert load_arena().layout.obstacles == (Box(0.5, 0.5, 0.1, 0.1),)  # base untouched
-
-
-def _overlaps(lay, x, y):
-    r = lay.agent_radius
-    return lay.obstacle_distance(x, y) < r or lay.border_distance(x, y) < r
-
-
-def test_free_run_never_overestimates():
-    """Along the ray, the disc touches nothing before free_run; a step past it often does."""
-    lay = build_arena(extra_obstacles=[Box(0.2, 0.8, 0.05, 0.05)]).layout
-    rng = np.random.default_rng(0)
-    tight = 0
-    for _ in range(400):
-        x, y = rng.uniform(0.03, 0.97, 2)
-        if _overlaps(lay, x, y):
-            assert lay.free_run(x, y, 1.0, 0.0) == 0.0
-            continue
-        a = rng.uniform(-math.pi, math.pi)
-        ux, uy = math.cos(a), math.sin(a)
-        t = lay.free_run(x, y, ux, uy)
-        assert t > 0.0
-        for s in np.linspace(0.0, min(t - 1e-9, 2.0), 200):
-            assert not _overlaps(lay, x + s * ux, y + s * uy), (x, y, a, t, s)
-        tight += _overlaps(lay, x + (t + 0.03) * ux, y + (t + 0.03) * uy)
-    assert tight > 150  # the bound is close, not merely safe

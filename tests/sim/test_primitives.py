@@ -1,4 +1,4 @@
-"""Primitives on MuJoCo: free-space accuracy, no tunneling, walls, and batching changing nothing."""
+"""Primitives on MuJoCo: free-space accuracy, no tunneling, walls, recording changing nothing."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from leaps_mj.sim.arena import Box, build_arena, load_arena
 from leaps_mj.sim.primitives import DriveConfig, execute_primitive
 
 GOAL = (1.0, 1.0)
-UNBATCHED = DriveConfig(batch_free_space=False)
 
 
 def _data_at(arena, pose):
@@ -20,6 +19,16 @@ def _data_at(arena, pose):
     d.qpos[:] = pose
     mujoco.mj_forward(arena.model, d)
     return d
+
+
+def _clear_path(lay, start, end, margin=0.005):
+    """Whether the disc stays ``margin`` clear of walls and obstacles along the segment."""
+    for s in np.linspace(0.0, 1.0, 50):
+        x, y = start[0] + s * (end[0] - start[0]), start[1] + s * (end[1] - start[1])
+        r = lay.agent_radius + margin
+        if lay.obstacle_distance(x, y) < r or lay.border_distance(x, y) < r:
+            return False
+    return True
 
 
 def _ideal(pose, move, turn):
@@ -36,11 +45,10 @@ def test_free_space_lands_on_the_ideal_unicycle_pose():
     while checked < 300:
         pose = (*rng.uniform(0.05, 0.95, 2), rng.uniform(-math.pi, math.pi))
         move, turn = rng.uniform(0.0, 0.35), rng.uniform(-1.0, 1.0)
-        th = pose[2] + turn
-        if lay.free_run(pose[0], pose[1], math.cos(th), math.sin(th)) <= move + 0.02:
+        ideal = _ideal(pose, move, turn)
+        if not _clear_path(lay, pose, ideal):
             continue
         out = execute_primitive(arena, _data_at(arena, pose), move, turn, GOAL)
-        ideal = _ideal(pose, move, turn)
         assert not (out.crashed or out.bounced)
         assert math.hypot(out.pose[0] - ideal[0], out.pose[1] - ideal[1]) < 1e-3
         assert abs(math.remainder(out.pose[2] - ideal[2], math.tau)) < 1e-3
@@ -48,12 +56,10 @@ def test_free_space_lands_on_the_ideal_unicycle_pose():
         checked += 1
 
 
-@pytest.mark.parametrize("batch", [True, False])
-def test_move_through_the_obstacle_crashes_and_never_tunnels(batch):
+def test_move_through_the_obstacle_crashes_and_never_tunnels():
     """MOVE 0.35 aimed at the obstacle from every side: it crashes where it meets the surface."""
     arena = load_arena()
     lay = arena.layout
-    drive = DriveConfig(batch_free_space=batch)
     rng = np.random.default_rng(2)
     for _ in range(150):
         # A start 0.03-0.3 from the surface, aimed at a point of the obstacle.
@@ -64,7 +70,7 @@ def test_move_through_the_obstacle_crashes_and_never_tunnels(batch):
         tx, ty = rng.uniform(0.42, 0.58, 2)
         th = math.atan2(ty - y, tx - x)
         reach = lay.obstacle_distance(x, y) - lay.agent_radius
-        out = execute_primitive(arena, _data_at(arena, (x, y, th)), 0.35, 0.0, GOAL, drive)
+        out = execute_primitive(arena, _data_at(arena, (x, y, th)), 0.35, 0.0, GOAL)
         if reach > 0.35:
             assert not out.crashed
             continue
@@ -119,7 +125,7 @@ def test_turn_at_a_wall_and_moving_away_are_not_bounces():
     assert not away.bounced and away.moved == pytest.approx(0.2, abs=1e-6)
 
 
-def _random_episode(arena, drive, seed, record=False):
+def _random_episode(arena, seed, record=False):
     rng = np.random.default_rng(seed)
     lay = arena.layout
     while True:
@@ -129,11 +135,9 @@ def _random_episode(arena, drive, seed, record=False):
     d = _data_at(arena, (x, y, rng.uniform(-math.pi, math.pi)))
     outs = []
     for _ in range(40):
-        out = execute_primitive(
-            arena, d, rng.uniform(0.0, 0.35), rng.uniform(-1, 1), GOAL, drive, record=record
-        )
-        outs.append(out)
-        if out.crashed:
+        move, turn = rng.uniform(0.0, 0.35), rng.uniform(-1, 1)
+        outs.append(execute_primitive(arena, d, move, turn, GOAL, record=record))
+        if outs[-1].crashed:
             break
     return outs
 
@@ -146,22 +150,21 @@ def _random_episode(arena, drive, seed, record=False):
     ],
     ids=["base", "variant"],
 )
-def test_batching_changes_nothing(arena):
-    """Batched, unbatched and recorded execution give bit-identical episodes."""
+def test_recording_substeps_changes_nothing(arena):
+    """Recorded (every substep its own call) and plain episodes are bit-identical."""
     crashes = bounces = 0
     for seed in range(30):
-        batched = _random_episode(arena, DriveConfig(), seed)
-        unbatched = _random_episode(arena, UNBATCHED, seed)
-        recorded = _random_episode(arena, DriveConfig(), seed, record=True)
-        assert len(batched) == len(unbatched) == len(recorded)
-        for a, b, c in zip(batched, unbatched, recorded, strict=True):
-            assert a._replace(substeps=None) == b._replace(substeps=None)
-            assert a._replace(substeps=None) == c._replace(substeps=None)
-            assert c.substeps.shape == (c.n_substeps, 3)
-            if c.n_substeps:
-                assert tuple(c.substeps[-1]) == c.pose
-        crashes += batched[-1].crashed
-        bounces += sum(o.bounced for o in batched)
+        plain = _random_episode(arena, seed)
+        recorded = _random_episode(arena, seed, record=True)
+        assert len(plain) == len(recorded)
+        for a, b in zip(plain, recorded, strict=True):
+            assert a.substeps is None
+            assert a == b._replace(substeps=None)
+            assert b.substeps.shape == (b.n_substeps, 3)
+            if b.n_substeps:
+                assert tuple(b.substeps[-1]) == b.pose
+        crashes += plain[-1].crashed
+        bounces += sum(o.bounced for o in plain)
     assert crashes >= 5 and bounces >= 20, (crashes, bounces)  # they met walls and obstacles
 
 

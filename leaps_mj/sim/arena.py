@@ -52,9 +52,6 @@ class Box:
             return 0.0
         return math.hypot(max(dx, 0.0), max(dy, 0.0))
 
-    def contains(self, x: float, y: float) -> bool:
-        return abs(x - self.cx) < self.hx and abs(y - self.cy) < self.hy
-
 
 @dataclass(frozen=True)
 class Layout:
@@ -103,11 +100,6 @@ def goal_distance(x: float, y: float, goal: tuple[float, float]) -> float:
 def facing_error(x: float, y: float, theta: float, goal: tuple[float, float]) -> float:
     """Absolute angle in [0, pi] between the heading and the direction to the goal (FACING_GOAL)."""
     return abs(math.remainder(math.atan2(goal[1] - y, goal[0] - x) - theta, math.tau))
-
-
-def wrap_angle(theta: float) -> float:
-    """Wraps an angle into [-pi, pi]."""
-    return math.remainder(theta, math.tau)
 
 
 class Arena:

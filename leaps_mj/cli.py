@@ -14,18 +14,17 @@ from leaps_mj.dsl.printer import to_text
 EXIT_USAGE = 2
 
 
+class UsageError(Exception):
+    """Bad input named on the command line: printed as is, exit status 2."""
+
+
 def _read_program(path: str):
     """Reads and strictly parses a program file; ParseError carries FILE:LINE:COL."""
     try:
         text = Path(path).read_text()
     except OSError as e:
-        raise SystemExit(f"{path}: cannot read: {e.strerror}") from e
+        raise UsageError(f"{path}: cannot read: {e.strerror}") from e
     return parse(text, source=path)
-
-
-def _fail_parse(e: ParseError) -> int:
-    print(str(e), file=sys.stderr)
-    return EXIT_USAGE
 
 
 # --- check -------------------------------------------------------------------------------------
@@ -36,10 +35,7 @@ def _add_check(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    try:
-        program = _read_program(args.file)
-    except ParseError as e:
-        return _fail_parse(e)
+    program = _read_program(args.file)
     print(to_text(program))
     return 0
 
@@ -55,10 +51,7 @@ def _add_simplify(p: argparse.ArgumentParser) -> None:
 def _cmd_simplify(args: argparse.Namespace) -> int:
     from leaps_mj.dsl.simplify import simplify
 
-    try:
-        program = _read_program(args.file)
-    except ParseError as e:
-        return _fail_parse(e)
+    program = _read_program(args.file)
     result = simplify(program)
     if not args.quiet:
         if result.applied:
@@ -122,13 +115,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from leaps_mj.sim.rollout import rollout
     from leaps_mj.viz import text
 
-    try:
-        program = _read_program(args.file)
-    except ParseError as e:
-        return _fail_parse(e)
+    program = _read_program(args.file)
     if args.episodes < 1:
-        print(f"--episodes must be >= 1, got {args.episodes}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     env = ArenaEnv(obs_mode="vector", record_substeps=bool(args.video))
     trajs = []
     try:
@@ -145,8 +134,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 )
             )
     except ValueError as e:  # a start or goal that the arena rejects
-        print(f"{args.file}: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(f"{args.file}: {e}") from e
     if args.video:
         from leaps_mj.viz.render import write_still, write_video
 
@@ -192,16 +180,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from leaps_mj.search.evaluate import EvalConfig, evaluate
     from leaps_mj.viz.text import eval_lines
 
+    program = _read_program(args.file)
     try:
-        program = _read_program(args.file)
         cfg = EvalConfig(
             per_corner=args.per_corner, seed=args.seed, mode=args.mode, workers=args.workers
         )
-    except ParseError as e:
-        return _fail_parse(e)
     except ValueError as e:
-        print(f"leaps-mj eval: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(f"leaps-mj eval: {e}") from e
     report = evaluate(program, cfg)
     if args.json:
         print(json.dumps(report.to_json()))
@@ -238,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command][2](args)
+    except (ParseError, UsageError) as e:  # ParseError reads FILE:LINE:COL: message
+        print(str(e), file=sys.stderr)
+        return EXIT_USAGE
     except BrokenPipeError:  # e.g. `leaps-mj run ... | head`: the reader left, not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

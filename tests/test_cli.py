@@ -49,3 +49,9 @@ def test_console_script_runs(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines()[0] == "MOVE 0.219"
+
+
+def test_missing_file_is_a_usage_error(tmp_path, capsys):
+    missing = tmp_path / "nope.prog"
+    assert main(["check", str(missing)]) == 2
+    assert capsys.readouterr().err.strip() == f"{missing}: cannot read: No such file or directory"

@@ -198,6 +198,126 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- dataset / train-vae / eval-vae ------------------------------------------------------------
+
+
+def _add_dataset(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n", type=int, default=50_000, help="unique programs in all splits")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed (same seed, same bytes)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--max-tokens", type=int, default=64, help="longest program in tokens")
+    p.add_argument("--min-tokens", type=int, default=10, help="shortest program in tokens")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_dataset(args: argparse.Namespace) -> int:
+    import json
+
+    from leaps_mj.dsl.dataset import DatasetConfig, write_dataset
+    from leaps_mj.dsl.sampler import SamplerConfig
+
+    try:
+        sampler = SamplerConfig(min_tokens=args.min_tokens, max_tokens=args.max_tokens)
+        config = DatasetConfig(n=args.n, seed=args.seed, sampler=sampler)
+    except ValueError as e:
+        raise UsageError(f"leaps-mj dataset: {e}") from e
+    stats = write_dataset(args.out, config, progress=not args.no_progress)
+    summary = {k: stats["all"][k] for k in ("programs", "length_mean", "nested_fraction")}
+    print(f"{args.out}: {json.dumps(summary)}; splits {config.split_sizes()}")
+    return 0
+
+
+def _add_train_vae(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="dataset directory (leaps-mj dataset)")
+    p.add_argument("--out", required=True, help="run directory: checkpoint, metrics, TensorBoard")
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
+    p.add_argument("--latent-dim", type=int, default=64)
+    p.add_argument("--hidden-dim", type=int, default=None, help="GRU size (default: VAEConfig)")
+    p.add_argument("--max-tokens", type=int, default=64)
+    p.add_argument("--batch-size", type=int, default=None, help="default: TrainConfig")
+    p.add_argument("--lr", type=float, default=None, help="peak learning rate")
+    p.add_argument("--beta", type=float, default=None, help="KL weight")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_train_vae(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from leaps_mj.vae.checkpoint import CheckpointMismatch
+    from leaps_mj.vae.model import VAEConfig
+    from leaps_mj.vae.train import TrainConfig, train
+
+    model = replace(VAEConfig(), latent_dim=args.latent_dim, max_tokens=args.max_tokens)
+    if args.hidden_dim is not None:
+        model = replace(model, hidden_dim=args.hidden_dim)
+    overrides = {"batch_size": args.batch_size, "lr": args.lr, "beta": args.beta}
+    config = TrainConfig(
+        epochs=args.epochs,
+        seed=args.seed,
+        num_threads=args.threads,
+        **{k: v for k, v in overrides.items() if v is not None},
+    )
+    try:
+        result = train(
+            args.data, args.out, model, config, resume=args.resume, progress=not args.no_progress
+        )
+    except (CheckpointMismatch, FileExistsError, FileNotFoundError) as e:
+        raise UsageError(f"leaps-mj train-vae: {e}") from e
+    print(f"{result.run_dir}: {result.epochs_done} epochs, {result.seconds:.0f}s")
+    return 0
+
+
+def _add_eval_vae(p: argparse.ArgumentParser) -> None:
+    p.add_argument("checkpoint", nargs="?", default=None, help="default: the shipped VAE")
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--limit", type=int, default=None, help="evaluate the first N programs")
+    p.add_argument("--prior-samples", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0, help="seed of the prior samples")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _cmd_eval_vae(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+    import torch
+
+    from leaps_mj.dsl.dataset import read_split
+    from leaps_mj.vae.checkpoint import CheckpointMismatch, load_vae, shipped_weights_path
+    from leaps_mj.vae.evaluate import evaluate
+
+    torch.set_num_threads(args.threads)
+    path = args.checkpoint or str(shipped_weights_path())
+    try:
+        model = load_vae(path)
+        programs = read_split(args.data, args.split)[: args.limit]
+    except (CheckpointMismatch, FileNotFoundError, ValueError) as e:
+        raise UsageError(f"leaps-mj eval-vae: {e}") from e
+    metrics = evaluate(
+        model, programs, rng=np.random.default_rng(args.seed), prior_samples=args.prior_samples
+    )
+    report = {
+        "schema_version": 1,
+        "checkpoint": path,
+        "data": args.data,
+        "split": args.split,
+        "seed": args.seed,
+        "model_config": model.config.to_dict(),
+        "metrics": metrics.to_dict(),
+    }
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for k, v in metrics.to_dict().items():
+            print(f"{k}: {v:.4f}" if isinstance(v, float) else f"{k}: {v}")
+    return 0
+
+
 # --- registry (name -> help, add-arguments, run); stages add their commands below ---------------
 
 Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
@@ -208,6 +328,9 @@ COMMANDS: dict[str, Command] = {
     "run": ("run a program on the arena: score, explain, render, log", _add_run, _cmd_run),
     "eval": ("evaluate a program on the same starts for every goal corner", _add_eval, _cmd_eval),
     # @commands: new sub-commands go here, in pipeline order
+    "dataset": ("sample a program dataset (train/val/test + stats)", _add_dataset, _cmd_dataset),
+    "train-vae": ("train the program VAE on a dataset", _add_train_vae, _cmd_train_vae),
+    "eval-vae": ("evaluate a VAE checkpoint on a dataset split", _add_eval_vae, _cmd_eval_vae),
 }
 
 

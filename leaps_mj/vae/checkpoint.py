@@ -1,0 +1,135 @@
+"""VAE checkpoints: atomic save, load with vocabulary/config checks, and the shipped weights."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from leaps_mj.dsl.tokens import PARAM_RANGES, VOCAB_VERSION, Tok
+from leaps_mj.vae.model import ProgramVAE, VAEConfig
+
+CHECKPOINT_SCHEMA = 1
+SHIPPED_WEIGHTS = "vae.pt"  # in the package folder leaps_mj/weights/
+
+
+class CheckpointMismatch(ValueError):
+    """A checkpoint that does not fit this code's vocabulary or the requested config."""
+
+
+def vocabulary() -> dict[str, Any]:
+    """What a checkpoint records of the vocabulary: version, token names in id order, ranges."""
+    return {
+        "vocab_version": VOCAB_VERSION,
+        "tokens": [t.name for t in Tok],
+        "param_ranges": {t.name: [r.lo, r.hi, r.squash] for t, r in PARAM_RANGES.items()},
+    }
+
+
+def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
+    """Writes ``payload`` plus the vocabulary atomically (temp file, then os.replace)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = {"schema_version": CHECKPOINT_SCHEMA, "vocabulary": vocabulary(), **payload}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(data, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Reads a checkpoint and checks its vocabulary; raises CheckpointMismatch naming the field."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    if data.get("schema_version") != CHECKPOINT_SCHEMA:
+        raise CheckpointMismatch(
+            f"{path}: checkpoint schema_version {data.get('schema_version')!r}, this code reads "
+            f"{CHECKPOINT_SCHEMA}"
+        )
+    check_vocabulary(data.get("vocabulary", {}), str(path))
+    return data
+
+
+def check_vocabulary(saved: dict[str, Any], where: str) -> None:
+    ours = vocabulary()
+    for key in ("vocab_version", "tokens", "param_ranges"):
+        if saved.get(key) != ours[key]:
+            detail = _first_difference(saved.get(key), ours[key])
+            raise CheckpointMismatch(
+                f"{where}: vocabulary field {key!r} differs from this code's ({detail}); the "
+                f"checkpoint was made for another vocabulary: retrain it (scripts/train_shipped.sh)"
+            )
+
+
+def check_config(
+    saved: dict[str, Any], wanted: Any, section: str, where: str, ignore: tuple[str, ...] = ()
+) -> None:
+    """Raises CheckpointMismatch naming the first field of dataclass ``wanted`` that differs."""
+    for f in fields(wanted):
+        if f.name in ignore:
+            continue
+        ours = getattr(wanted, f.name)
+        theirs = saved.get(f.name, "<missing>")
+        if theirs != ours:
+            raise CheckpointMismatch(
+                f"{where}: {section}.{f.name} is {theirs!r} in the checkpoint but {ours!r} here"
+            )
+
+
+def _first_difference(a: Any, b: Any) -> str:
+    if isinstance(a, list) and isinstance(b, list):
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):
+            if x != y:
+                return f"item {i}: checkpoint {x!r}, code {y!r}"
+        return f"length: checkpoint {len(a)}, code {len(b)}"
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                return f"{k}: checkpoint {a.get(k)!r}, code {b.get(k)!r}"
+    return f"checkpoint {a!r}, code {b!r}"
+
+
+def model_from_checkpoint(data: dict[str, Any], where: str = "<checkpoint>") -> ProgramVAE:
+    saved = data["model_config"]
+    known = {f.name for f in fields(VAEConfig)}
+    unknown = sorted(set(saved) - known)
+    if unknown:
+        raise CheckpointMismatch(f"{where}: model config field {unknown[0]!r} unknown to this code")
+    if saved.get("vocab_size") != len(Tok):
+        raise CheckpointMismatch(
+            f"{where}: model.vocab_size is {saved.get('vocab_size')!r} in the checkpoint but "
+            f"{len(Tok)} here"
+        )
+    model = ProgramVAE(VAEConfig(**saved))
+    model.load_state_dict(data["model_state"])
+    return model
+
+
+def shipped_weights_path() -> Path:
+    """Where the shipped VAE lives inside the installed package."""
+    return Path(str(resources.files("leaps_mj") / "weights" / SHIPPED_WEIGHTS))
+
+
+def load_vae(path: str | Path | None = None, device: str | torch.device = "cpu") -> ProgramVAE:
+    """The VAE of a checkpoint (default: the shipped weights), in eval mode.
+
+    Raises:
+        CheckpointMismatch: the checkpoint's vocabulary or model config does not fit this code.
+        FileNotFoundError: no such file.
+    """
+    path = shipped_weights_path() if path is None else Path(path)
+    data = load_checkpoint(path)
+    model = model_from_checkpoint(data, str(path))
+    return model.to(device).eval()
+
+
+def export_weights(checkpoint: str | Path, out: str | Path) -> None:
+    """Copies a training checkpoint without its optimizer state (the shipped file is small)."""
+    data = load_checkpoint(checkpoint)
+    keep = ("model_config", "model_state", "train_config", "epoch", "metrics", "data")
+    save_checkpoint(out, {k: data[k] for k in keep if k in data})

@@ -230,7 +230,7 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
 def _add_train_vae(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset directory (leaps-mj dataset)")
     p.add_argument("--out", required=True, help="run directory: checkpoint, metrics, TensorBoard")
-    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--epochs", type=int, default=None, help="default: TrainConfig")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
     p.add_argument("--latent-dim", type=int, default=64)
@@ -253,9 +253,13 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     model = replace(VAEConfig(), latent_dim=args.latent_dim, max_tokens=args.max_tokens)
     if args.hidden_dim is not None:
         model = replace(model, hidden_dim=args.hidden_dim)
-    overrides = {"batch_size": args.batch_size, "lr": args.lr, "beta": args.beta}
+    overrides = {
+        "epochs": args.epochs,
+        "batch_size": args.batch_size,
+        "lr": args.lr,
+        "beta": args.beta,
+    }
     config = TrainConfig(
-        epochs=args.epochs,
         seed=args.seed,
         num_threads=args.threads,
         **{k: v for k, v in overrides.items() if v is not None},

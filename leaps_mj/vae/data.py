@@ -101,7 +101,8 @@ class Decoded(NamedTuple):
 def to_programs(decoded: Decoded, strict: bool = True) -> list[Program]:
     """Programs from decoded tokens: strict parse (masked decodes) or lenient (never fails)."""
     out = []
-    for ids, params in zip(decoded.ids, decoded.params, strict=True):
+    # Python lists: the parsers read element by element, and numpy scalars are slow at that.
+    for ids, params in zip(decoded.ids.tolist(), decoded.params.tolist(), strict=True):
         if strict:
             out.append(parse_tokens(ids, params))
         else:

@@ -31,21 +31,21 @@ CHECKPOINT = "checkpoint.pt"
 class TrainConfig:
     """How the VAE is trained (CleanRL-style: one flat dataclass)."""
 
-    epochs: int = 20
+    epochs: int = 10
     """Passes over the training split. May grow on --resume (the schedule stretches)."""
-    batch_size: int = 128
+    batch_size: int = 64
     """Programs per gradient step."""
-    lr: float = 2e-3
+    lr: float = 5e-3
     """Peak Adam learning rate (linear warm-up, then cosine decay to lr_final)."""
     lr_final: float = 2e-5
     """Learning rate at the end of the last epoch."""
     warmup_steps: int = 200
     """Steps of linear learning-rate warm-up."""
-    beta: float = 0.002
+    beta: float = 2e-4
     """Weight of the KL term (KL summed over latent dims, the other terms are per-token means)."""
     kl_warmup_epochs: int = 2
     """Epochs over which the KL weight rises linearly from 0 to beta."""
-    param_weight: float = 1.0
+    param_weight: float = 10.0
     """Weight of the parameter MSE (in units of each token's range)."""
     grad_clip: float = 1.0
     """Gradient norm clip."""

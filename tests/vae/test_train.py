@@ -58,7 +58,7 @@ def test_resume_continues_exactly(data_dir, tmp_path) -> None:
     b = load_checkpoint(tmp_path / "split" / CHECKPOINT)
     assert b["epoch"] == 2 and len(b["history"]) == 2
     for k, v in a["model_state"].items():
-        torch.testing.assert_close(b["model_state"][k], v, atol=1e-6, rtol=0, msg=k)
+        assert torch.equal(b["model_state"][k], v), k
     with pytest.raises(FileExistsError, match="--resume"):
         _train(data_dir, tmp_path / "split", epochs=3)
 

@@ -4,11 +4,13 @@ Prints, measured in one run (targets of issue 5 in brackets):
   - programs/s of batched greedy decoding from prior latents with the grammar mask, to tokens and
     to Program objects (strict parse included) [>= 5,000 programs/s on 2 cores];
   - the same without the mask (lenient parse), and the rate of encoding programs;
+  - with --data DIR (default data/programs when it exists): masked decoding of the test split's
+    own latents (dataset-like lengths, mean 36 tokens, against 54 for prior samples);
   - the training time recorded with the weights (leaps_mj/weights/vae.json, made by
     scripts/train_shipped.sh) [<= 20 minutes on 2 cores].
 
 Usage: .venv/bin/python scripts/bench_vae.py [--checkpoint CKPT] [--n 10000] [--batch 2000]
-       [--threads 2] [--rounds 3] [--json]
+       [--threads 2] [--rounds 3] [--data DIR] [--json]
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data", default="data/programs", help="dataset for the test-split rate")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -73,6 +76,23 @@ def main() -> None:
         ),
         "encode_programs": best_rate(lambda: model.encode(programs), args.n, args.rounds),
     }
+    test_split = Path(args.data) / "test.txt"
+    if test_split.exists():
+        from leaps_mj.dsl.dataset import read_split
+
+        test = read_split(args.data, "test")
+        z_test = model.encode(test)
+        rates["decode_test_latents_tokens"] = best_rate(
+            lambda: [
+                model.decode_tokens(z_test[i : i + args.batch])
+                for i in range(0, len(test), args.batch)
+            ],
+            len(test),
+            args.rounds,
+        )
+        rates["decode_test_latents_programs"] = best_rate(
+            lambda: model.decode(z_test, batch_size=args.batch), len(test), args.rounds
+        )
     info_path = (
         shipped_weights_path().with_suffix(".json")
         if args.checkpoint is None

@@ -243,44 +243,53 @@ def parse(text: str, source: str = "<text>") -> Program:
 # --- strict token-sequence parser --------------------------------------------------------------
 
 
+_BY_ID: tuple[Tok, ...] = tuple(Tok)  # Tok(i) costs ~1 us; decoding parses millions of tokens
+
+
 def parse_tokens(ids: np.ndarray | list[int], params: np.ndarray | list[float]) -> Program:
     """Strictly parses a token sequence (the grammar of ``Program.to_tokens``); stops at EOS.
 
     PAD before EOS is an error; PAD after EOS is ignored. Raises ParseError (line 1, the column
     is the 1-based token index).
     """
-    ids = [int(t) for t in ids]
-    params = [float(p) for p in params]
     if len(ids) != len(params):
         raise ValueError(f"ids and params differ in length: {len(ids)} != {len(params)}")
+    if isinstance(ids, np.ndarray):
+        ids = ids.tolist()
+    if isinstance(params, np.ndarray):
+        params = params.tolist()
+    toks: list[Tok | None] = []
     for i, t in enumerate(ids):
-        if t not in Tok._value2member_map_:
+        t = int(t)
+        if not 0 <= t < len(_BY_ID):
             raise ParseError(f"unknown token id {t}", 1, i + 1, str(t), "a token id", "<tokens>")
         if t == Tok.EOS:
-            ids, params = ids[:i], params[:i]
             break
         if t == Tok.PAD:
             raise ParseError("PAD before EOS", 1, i + 1, "PAD", "a token", "<tokens>")
-    return _TokenParser(ids, params).program()
+        toks.append(_BY_ID[t])
+    toks.append(None)  # sentinel: peek needs no bounds check
+    return _TokenParser(toks, [float(p) for p in params[: len(toks) - 1]]).program()
 
 
 class _TokenParser:
-    def __init__(self, ids: list[int], params: list[float]):
-        self.ids = ids
+    def __init__(self, toks: list[Tok | None], params: list[float]):
+        self.toks = toks
         self.params = params
         self.i = 0
 
     def error(self, message: str, expected: str) -> ParseError:
-        text = Tok(self.ids[self.i]).name if self.i < len(self.ids) else "end of sequence"
+        tok = self.toks[self.i]
+        text = tok.name if tok is not None else "end of sequence"
         return ParseError(message, 1, self.i + 1, text, expected, "<tokens>")
 
     def peek(self) -> Tok | None:
-        return Tok(self.ids[self.i]) if self.i < len(self.ids) else None
+        return self.toks[self.i]
 
     def take(self) -> tuple[Tok, float]:
-        tok, p = Tok(self.ids[self.i]), self.params[self.i]
-        self.i += 1
-        return tok, p
+        i = self.i
+        self.i = i + 1
+        return self.toks[i], self.params[i]
 
     def param(self, tok: Tok, value: float) -> float:
         rng = PARAM_RANGES[tok]
@@ -301,22 +310,28 @@ class _TokenParser:
 
     def block(self, terminators: tuple[Tok, ...]) -> tuple[Stmt, ...]:
         body: list[Stmt] = []
-        while self.peek() is not None and self.peek() not in terminators:
-            tok, p = self.take()
+        toks = self.toks
+        params = self.params
+        while (tok := toks[self.i]) is not None and tok not in terminators:
+            p = params[self.i]
+            self.i += 1
             if tok in ACTIONS:
-                body.append(Action(tok, self.param(tok, p)))
-            elif tok == Tok.WHILE:
+                rng = PARAM_RANGES[tok]
+                if not rng.lo <= p <= rng.hi:  # also False for NaN: param() tells what is wrong
+                    p = self.param(tok, p)
+                body.append(Action(tok, p))
+            elif tok is Tok.WHILE:
                 cond = self.cond()
                 self.expect(Tok.DO)
                 stmts = self.block((Tok.END,))
                 self.expect(Tok.END)
                 body.append(While(cond, stmts))
-            elif tok == Tok.IF:
+            elif tok is Tok.IF:
                 cond = self.cond()
                 then = self.block((Tok.END, Tok.ELSE))
                 orelse = None
-                if self.peek() == Tok.ELSE:
-                    self.take()
+                if toks[self.i] is Tok.ELSE:
+                    self.i += 1
                     orelse = self.block((Tok.END,))
                 self.expect(Tok.END)
                 body.append(If(cond, then, orelse))
@@ -327,18 +342,18 @@ class _TokenParser:
 
     def cond(self) -> Cond:
         nots = 0
-        while self.peek() == Tok.NOT:
-            self.take()
+        while self.toks[self.i] is Tok.NOT:
+            self.i += 1
             nots += 1
-        if self.peek() not in CONDITIONS:
+        if self.toks[self.i] not in CONDITIONS:
             raise self.error("expected a condition", "a condition")
         tok, p = self.take()
         return Cond(tok, self.param(tok, p), nots)
 
     def expect(self, tok: Tok) -> None:
-        if self.peek() != tok:
+        if self.toks[self.i] is not tok:
             raise self.error(f"expected {tok.name}", tok.name)
-        self.take()
+        self.i += 1
 
 
 # --- lenient token-sequence parser -------------------------------------------------------------

@@ -16,10 +16,9 @@ from leaps_mj.dsl.interpreter import MODES
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.search.paths import RoundedBox, shortest_path_to_box
 from leaps_mj.sim.arena import Layout, goal_distance, load_arena
+from leaps_mj.sim.primitives import REWARD
 from leaps_mj.sim.rollout import SCHEMA_VERSION, rollout
-
-GOAL_BONUS = 50.0
-POTENTIAL_SCALE = 10.0
+from leaps_mj.sim.starts import sample_start
 
 
 @dataclass(frozen=True)
@@ -67,7 +66,7 @@ class Summary:
 
 def return_bound(start: tuple[float, ...], goal: tuple[float, float]) -> float:
     """Upper bound of an episode's return: the bonus plus the whole potential."""
-    return GOAL_BONUS + POTENTIAL_SCALE * goal_distance(start[0], start[1], goal)
+    return REWARD.goal_bonus + REWARD.potential_scale * goal_distance(start[0], start[1], goal)
 
 
 @functools.lru_cache(maxsize=65536)  # the same starts recur for every program evaluated
@@ -94,8 +93,6 @@ def _rounded(x0: float, y0: float, x1: float, y1: float, r: float) -> RoundedBox
 
 def corner_starts(layout: Layout, cfg: EvalConfig) -> list[tuple[tuple[float, float], tuple]]:
     """(goal, start) pairs: ``per_corner`` starts for each corner, from (seed, corner) streams."""
-    from leaps_mj.sim.starts import sample_start
-
     pairs = []
     for c, goal in enumerate(layout.goals):
         rng = np.random.default_rng([cfg.seed, c])

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.ast import Action, Program
 from leaps_mj.dsl.interpreter import InterpreterConfig, StepRecord, run_program
 from leaps_mj.dsl.printer import stmt_head, to_text
+from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim.primitives import REWARD_PARTS, PrimitiveOutcome
 
 SCHEMA_VERSION = 1
@@ -83,7 +84,7 @@ class Trajectory:
             a = self.trace[step].action
             return stmt_head(a) + (f"  (line {a.line})" if a.line else "")
         move, turn = self.actions[step]
-        return stmt_head_of(move, turn)
+        return stmt_head(Action(Tok.TURN, turn) if move == 0.0 else Action(Tok.MOVE, move))
 
     def to_json(self, with_trace: bool = True) -> dict:
         doc = {
@@ -107,10 +108,6 @@ class Trajectory:
         if with_trace:
             doc["trace"] = [trace_json(r, self, i) for i, r in enumerate(self.trace or ())]
         return doc
-
-
-def stmt_head_of(move: float, turn: float) -> str:
-    return f"TURN {turn:.3f}" if move == 0.0 else f"MOVE {move:.3f}"
 
 
 def trace_json(record: StepRecord, traj: Trajectory, i: int) -> dict:
@@ -185,14 +182,7 @@ def rollout(
     env.reset(seed=seed, options=options or None)
     start_pose = tuple(float(v) for v in env.pose)
     goal_pt = tuple(float(v) for v in env.goal)
-    base = interpreter or InterpreterConfig()
-    cfg = InterpreterConfig(
-        mode=mode,
-        while_cap=base.while_cap,
-        max_steps=base.max_steps,
-        max_evals=base.max_evals,
-        explain=explain,
-    )
+    cfg = replace(interpreter or InterpreterConfig(), mode=mode, explain=explain)
     world = _Recorder(env)
     result = run_program(program, world, cfg)
     outs = world.outcomes

@@ -68,6 +68,17 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
     """Logs one episode on the ``step`` timeline: agent, heading, trail, rewards, statements."""
     r = 0.02
     rec.log(f"{prefix}/program", rr.TextDocument(traj.program), static=True)
+    # The whole path once (substep poses when recorded); the trail at step i is a prefix of it.
+    pieces = [traj.poses[:1, :2]]
+    for k in range(traj.steps):
+        sub = traj.substeps[k] if traj.substeps is not None else None
+        pieces.append(
+            np.asarray(sub)[:, :2]
+            if sub is not None and len(sub)
+            else traj.poses[k + 1 : k + 2, :2]
+        )
+    path = np.concatenate(pieces)
+    ends = np.cumsum([len(p) for p in pieces])
     total = 0.0
     for i, pose in enumerate(traj.poses):
         rec.set_time(TIMELINE, sequence=i)
@@ -81,12 +92,7 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
                 colors=[AGENT_RGB],
             ),
         )
-        trail = traj.poses[: i + 1, :2]
-        if traj.substeps is not None and i > 0:
-            sub = [traj.poses[:1, :2]] + [
-                np.asarray(s)[:, :2] for s in traj.substeps[:i] if s is not None and len(s)
-            ]
-            trail = np.concatenate(sub)
+        trail = path[: ends[i]]
         if len(trail) > 1:
             rec.log(f"{prefix}/trail", rr.LineStrips2D([trail], colors=[AGENT_RGB], radii=[0.003]))
         if i == 0:

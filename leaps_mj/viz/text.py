@@ -8,14 +8,6 @@ import numpy as np
 
 from leaps_mj.sim.rollout import SCHEMA_VERSION, Trajectory
 
-PART_LABELS = {
-    "reward/potential": "potential",
-    "reward/goal": "goal",
-    "reward/crash": "crash",
-    "reward/bounce": "bounce",
-    "reward/idle": "idle",
-}
-
 
 def _pose(p: Sequence[float]) -> str:
     return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
@@ -43,7 +35,7 @@ def explain_lines(traj: Trajectory) -> list[str]:
         if rec.because:
             text += "  because " + "; ".join(c.explain() for c in rec.because)
         parts = [
-            f"{PART_LABELS[k]} {v[i]:+.2f}"
+            f"{k.removeprefix('reward/')} {v[i]:+.2f}"
             for k, v in traj.reward_parts.items()
             if abs(v[i]) >= 0.005
         ]

@@ -171,7 +171,20 @@ def _add_eval(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seeds the starts (default 0)")
     p.add_argument("--mode", choices=("once", "cyclic"), default="once")
     p.add_argument("--workers", type=int, default=0, help="processes (default: automatic)")
+    p.add_argument(
+        "--goal", default="all", metavar="X,Y|all", help="judge on one goal corner (default all)"
+    )
     p.add_argument("--json", action="store_true", help="one JSON document on stdout")
+
+
+def _corners(text: str):
+    from leaps_mj.search.search import corners_from_text
+    from leaps_mj.sim.arena import load_arena
+
+    try:
+        return corners_from_text(text, load_arena().layout.goals)
+    except ValueError as e:
+        raise UsageError(str(e)) from e
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -182,8 +195,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     program = _read_program(args.file)
     try:
+        goals = _corners(args.goal)
         cfg = EvalConfig(
-            per_corner=args.per_corner, seed=args.seed, mode=args.mode, workers=args.workers
+            per_corner=args.per_corner,
+            seed=args.seed,
+            mode=args.mode,
+            workers=args.workers,
+            goals=None if args.goal == "all" else goals,
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj eval: {e}") from e
@@ -193,6 +211,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     else:
         print(
             f"{args.file}: {args.per_corner} starts per corner, seed {args.seed}, {args.mode} mode"
+            + ("" if args.goal == "all" else f", goal {args.goal}")
         )
         print("\n".join(eval_lines(report)))
     return 0
@@ -322,6 +341,253 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- train-ppo / search --------------------------------------------------------------------------
+
+
+def _load_vae_arg(path: str | None):
+    from leaps_mj.vae.checkpoint import CheckpointMismatch, load_vae, shipped_weights_path
+
+    try:
+        return load_vae(path), path or str(shipped_weights_path())
+    except (CheckpointMismatch, FileNotFoundError) as e:
+        raise UsageError(str(e)) from e
+
+
+def _add_train_ppo(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vae", default=None, metavar="CKPT", help="VAE checkpoint (default: shipped)")
+    p.add_argument("--out", required=True, metavar="RUN", help="run directory")
+    p.add_argument("--timesteps", type=int, default=None, help="episodes (default: PPOConfig)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
+    p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.zip")
+    p.add_argument("--figure-episodes", type=int, default=200, help="episodes in the quiver plot")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_train_ppo(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from leaps_mj.search.latent_env import LatentEnvConfig
+    from leaps_mj.search.ppo import PPOConfig, train_ppo
+    from leaps_mj.vae.checkpoint import CheckpointMismatch
+
+    vae, vae_path = _load_vae_arg(args.vae)
+    try:
+        cfg = PPOConfig(seed=args.seed, env=LatentEnvConfig(mode=args.mode))
+        if args.timesteps is not None:
+            cfg = replace(cfg, timesteps=args.timesteps)
+    except ValueError as e:
+        raise UsageError(f"leaps-mj train-ppo: {e}") from e
+    try:
+        run = train_ppo(
+            vae, args.out, cfg, vae_path=vae_path, resume=args.resume, progress=not args.no_progress
+        )
+    except (CheckpointMismatch, FileExistsError, FileNotFoundError) as e:
+        raise UsageError(f"leaps-mj train-ppo: {e}") from e
+    _ppo_figures(vae, run.run_dir, run.card, args.figure_episodes, args.seed)
+    last = run.card["curve"][-1] if run.card["curve"] else {"return": float("nan"), "success": 0}
+    print(
+        f"{run.run_dir}: {run.card['timesteps_done']} episodes in {run.card['seconds']:.0f}s; "
+        f"last rollout return {last['return']:.2f}, success {100 * last['success']:.1f}%"
+    )
+    return 0
+
+
+def _ppo_figures(vae, run_dir: Path, card: dict, episodes: int, seed: int) -> None:
+    """The training curve, and final poses of the meta-controller's programs on fresh episodes."""
+    import numpy as np
+
+    from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
+    from leaps_mj.search.ppo import load_meta_controller
+    from leaps_mj.viz import plots
+
+    plots.training_curve(card["curve"], run_dir / "training_curve.png", "meta-controller (PPO)")
+    mc = load_meta_controller(run_dir, vae)
+    env_cfg = card["config"]["env"]
+    env = LatentProgramEnv(vae, LatentEnvConfig(mode=env_cfg["mode"], bound=env_cfg["bound"]))
+    finals, wins = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + HELDOUT_SEED_OFFSET + i)
+        _, _, _, _, info = env.step(mc.latents(obs[None])[0])
+        finals.append(info["final"])
+        wins.append(info["success"])
+    if finals:
+        plots.final_poses(
+            np.array(finals),
+            np.array(wins),
+            env.arena.layout,
+            run_dir / "final_poses.png",
+            f"meta-controller, {episodes} fresh episodes: {100 * np.mean(wins):.1f}% success",
+        )
+
+
+HELDOUT_SEED_OFFSET = 1_000_000
+
+
+def _add_search(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vae", default=None, metavar="CKPT", help="VAE checkpoint (default: shipped)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--ppo", default=None, metavar="CKPT", help="meta-controller (default: shipped)")
+    g.add_argument("--no-ppo", action="store_true", help="start CEM at the prior's mean")
+    p.add_argument("--goal", required=True, metavar="X,Y|all", help="a goal corner, or all four")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
+    p.add_argument("--iterations", type=int, default=None, help="CEM iterations (default 40)")
+    p.add_argument("--population", type=int, default=None, help="CEM population (default 64)")
+    p.add_argument("--sigma", type=float, default=None, help="CEM sigma (default 0.5)")
+    p.add_argument("--restarts", type=int, default=None, help="restarts (default 3)")
+    p.add_argument("--polish-evals", type=int, default=None, help="0 turns the polish off")
+    p.add_argument("--train-per-corner", type=int, default=None, help="training starts (16)")
+    p.add_argument("--heldout-per-corner", type=int, default=250, help="held-out starts (250)")
+    p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    p.add_argument("--no-video", action="store_true", help="skip best.mp4 and best.rrd")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_search(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from leaps_mj.search.cem import CEMConfig
+    from leaps_mj.search.fitness import FitnessConfig
+    from leaps_mj.search.search import SearchConfig, run_search
+    from leaps_mj.vae.checkpoint import CheckpointMismatch
+
+    out = Path(args.out)
+    if (out / "result.json").exists():
+        raise UsageError(f"{out}: holds a search result already; choose another --out")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a directory")
+    goals = _corners(args.goal)
+    cem_over = {
+        "iterations": args.iterations,
+        "population": args.population,
+        "sigma": args.sigma,
+        "restarts": args.restarts,
+        "polish_evals": args.polish_evals,
+    }
+    try:
+        cem_cfg = CEMConfig(**{k: v for k, v in cem_over.items() if v is not None})
+        fit = FitnessConfig(mode=args.mode, seed=args.seed)
+        if args.train_per_corner is not None:
+            fit = replace(fit, per_corner=args.train_per_corner)
+        cfg = SearchConfig(
+            goals=goals,
+            seed=args.seed,
+            cem=cem_cfg,
+            fitness=fit,
+            heldout_per_corner=args.heldout_per_corner,
+            workers=args.workers,
+        )
+    except ValueError as e:
+        raise UsageError(f"leaps-mj search: {e}") from e
+    vae, vae_path = _load_vae_arg(args.vae)
+    mc, mc_path = None, None
+    if not args.no_ppo:
+        from leaps_mj.search.ppo import load_meta_controller, shipped_meta_controller_path
+
+        mc_path = args.ppo or str(shipped_meta_controller_path())
+        try:
+            mc = load_meta_controller(args.ppo, vae)
+        except (CheckpointMismatch, FileNotFoundError) as e:
+            raise UsageError(f"leaps-mj search: --ppo {mc_path}: {e}") from e
+        if mc.card["config"]["env"]["mode"] != args.mode:
+            print(
+                f"# note: the meta-controller was trained in {mc.card['config']['env']['mode']} "
+                f"mode, the search runs in {args.mode} mode",
+                file=sys.stderr,
+            )
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.cem.iterations, unit="it", desc="cem", file=sys.stderr)
+
+    def on_iteration(rec) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(best=f"{rec.best_fitness:.2f}", restart=rec.restart)
+
+    def on_polish(best: float, used: int) -> None:
+        if bar is not None:
+            bar.set_description("polish")
+            bar.set_postfix(best=f"{best:.2f}", episodes=used)
+
+    sources = {"vae": vae_path, "meta_controller": mc_path if mc is not None else None}
+    result = run_search(vae, cfg, mc, on_iteration, on_polish, sources)
+    if bar is not None:
+        bar.close()
+    _write_search(out, args, result, vae)
+    return 0
+
+
+def _write_search(out: Path, args: argparse.Namespace, result, vae) -> None:
+    import json
+    import os
+
+    from leaps_mj.dsl.printer import to_text
+    from leaps_mj.search.search import result_json
+    from leaps_mj.sim.env import ArenaEnv
+    from leaps_mj.sim.rollout import rollout
+    from leaps_mj.viz import plots
+    from leaps_mj.viz.text import eval_lines
+
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = result.config
+    goal, start = result.pairs[0]
+    env = ArenaEnv(obs_mode="vector", record_substeps=not args.no_video)
+    logged = rollout(
+        result.program, env, goal=goal, start=start, mode=cfg.fitness.mode, explain=True
+    )
+    prog_path = out / "best.prog"
+    hc = cfg.heldout_config()
+    goal_arg = "all" if len(cfg.goals) > 1 else f"{cfg.goals[0][0]:g},{cfg.goals[0][1]:g}"
+    command = (
+        f"leaps-mj eval {prog_path} --mode {hc.mode} --per-corner {hc.per_corner} "
+        f"--seed {hc.seed} --goal {goal_arg}"
+    )
+    doc = result_json(result, logged, command if cfg.heldout_per_corner > 0 else None)
+
+    def atomic(path: Path, text: str) -> None:
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+
+    atomic(
+        prog_path,
+        f"# found by: leaps-mj search --goal {goal_arg} --seed {cfg.seed} "
+        f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
+    )
+    plots.cem_curve(doc["iterations"], out / "cem.png", f"CEM, goal {goal_arg}, seed {cfg.seed}")
+    if not args.no_video:
+        from leaps_mj.viz.render import write_video
+        from leaps_mj.viz.rerun_log import write_rrd
+
+        write_video(logged, out / "best.mp4")
+        write_rrd([logged], out / "best.rrd", env.layout)
+    atomic(out / "result.json", json.dumps(doc, indent=1))  # last: its presence means complete
+    best = doc["best"]
+    print(
+        f"program ({cfg.fitness.mode} mode, {best['length']['statements']} statements, "
+        f"{best['length']['tokens']} tokens):"
+    )
+    print("\n".join("  " + line for line in best["text"].splitlines()))
+    fit = best["fitness"]
+    print(
+        f"training starts ({len(result.pairs)}): fitness {fit['fitness']:.2f}, return "
+        f"{fit['mean_return']:.2f}, success {100 * fit['success_rate']:.1f}%"
+    )
+    print(
+        f"{result.evaluations} program episodes, {result.distinct} distinct programs, "
+        f"{result.seconds:.1f}s (init: {result.init})"
+    )
+    if result.heldout is not None:
+        print(f"held-out ({hc.per_corner} starts per corner, seed {hc.seed}):")
+        print("\n".join("  " + line for line in eval_lines(result.heldout)))
+        print(f"reproduce: {command}")
+    print(f"outputs in {out}/")
+
+
 # --- registry (name -> help, add-arguments, run); stages add their commands below ---------------
 
 Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
@@ -335,6 +601,16 @@ COMMANDS: dict[str, Command] = {
     "dataset": ("sample a program dataset (train/val/test + stats)", _add_dataset, _cmd_dataset),
     "train-vae": ("train the program VAE on a dataset", _add_train_vae, _cmd_train_vae),
     "eval-vae": ("evaluate a VAE checkpoint on a dataset split", _add_eval_vae, _cmd_eval_vae),
+    "train-ppo": (
+        "train the PPO meta-controller over latent programs",
+        _add_train_ppo,
+        _cmd_train_ppo,
+    ),
+    "search": (
+        "find a program: CEM in latent space from the meta-controller",
+        _add_search,
+        _cmd_search,
+    ),
 }
 
 

@@ -33,8 +33,15 @@ class EvalConfig:
     """``once`` or ``cyclic`` program semantics."""
     workers: int = 0
     """Processes; 0 picks one per core when there are enough episodes to pay for starting them."""
+    goals: tuple[tuple[float, float], ...] | None = None
+    """The goal corners to judge on (None: every corner of the arena). A corner keeps its own
+    start stream whichever others are chosen, so a one-corner figure matches the all-corner one."""
 
     def __post_init__(self) -> None:
+        if self.goals is not None:
+            object.__setattr__(self, "goals", tuple(tuple(map(float, g)) for g in self.goals))
+            if not self.goals:
+                raise ValueError("goals must name at least one corner")
         if self.per_corner < 1:
             raise ValueError(f"per_corner must be >= 1, got {self.per_corner}")
         if self.mode not in MODES:
@@ -52,6 +59,7 @@ class EpisodeScore:
     return_bound: float  # 50 + 10 x start distance to the goal point
     path_length: float
     shortest_path: float  # collision-free, from the start to the goal region
+    blocked: bool  # the obstacle stands between the start and the goal region
 
 
 @dataclass(frozen=True)
@@ -62,6 +70,8 @@ class Summary:
     std_return: float
     mean_return_fraction: float  # mean of return / its upper bound
     path_ratio: float | None  # successful episodes: mean path length / shortest path
+    clear_success: float | None  # success rate on starts with a straight path to the goal
+    blocked_success: float | None  # success rate on starts that need a detour
 
 
 def return_bound(start: tuple[float, ...], goal: tuple[float, float]) -> float:
@@ -86,6 +96,25 @@ def shortest_path(start: tuple[float, ...], goal: tuple[float, float], layout: L
     return shortest_path_to_box(start[:2], lo, hi, obstacle)
 
 
+def straight_distance(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> float:
+    """Straight-line distance from ``start`` to the goal region (clipped as in shortest_path)."""
+    r, h = layout.agent_radius, layout.goal_half_size
+    lo = (max(goal[0] - h, layout.xmin + r), max(goal[1] - h, layout.ymin + r))
+    hi = (min(goal[0] + h, layout.xmax - r), min(goal[1] + h, layout.ymax - r))
+    dx = max(lo[0] - start[0], 0.0, start[0] - hi[0])
+    dy = max(lo[1] - start[1], 0.0, start[1] - hi[1])
+    return math.hypot(dx, dy)
+
+
+def is_blocked(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> bool:
+    """Whether the obstacle stands in the straight path from ``start`` to the goal region: the
+    shortest path is then a detour, longer than the straight line."""
+    return (
+        shortest_path(tuple(start), tuple(goal), layout)
+        > straight_distance(start, goal, layout) + 1e-9
+    )
+
+
 @functools.lru_cache(maxsize=16)
 def _rounded(x0: float, y0: float, x1: float, y1: float, r: float) -> RoundedBox:
     return RoundedBox((x0, y0), (x1, y1), r)
@@ -95,6 +124,8 @@ def corner_starts(layout: Layout, cfg: EvalConfig) -> list[tuple[tuple[float, fl
     """(goal, start) pairs: ``per_corner`` starts for each corner, from (seed, corner) streams."""
     pairs = []
     for c, goal in enumerate(layout.goals):
+        if cfg.goals is not None and goal not in cfg.goals:
+            continue
         rng = np.random.default_rng([cfg.seed, c])
         pairs += [(goal, sample_start(rng, goal, layout)) for _ in range(cfg.per_corner)]
     return pairs
@@ -119,6 +150,7 @@ def _score(program: Program, pairs, mode: str) -> list[EpisodeScore]:
                 return_bound=return_bound(start, goal),
                 path_length=t.path_length,
                 shortest_path=shortest_path(start, goal, layout),
+                blocked=is_blocked(start, goal, layout),
             )
         )
     return out
@@ -129,6 +161,10 @@ def summarize(scores: list[EpisodeScore]) -> Summary:
     fracs = np.array([s.episode_return / s.return_bound for s in scores])
     ok = [s for s in scores if s.success]
     ratio = float(np.mean([s.path_length / s.shortest_path for s in ok])) if ok else None
+
+    def rate(group: list[EpisodeScore]) -> float | None:
+        return float(np.mean([s.success for s in group])) if group else None
+
     return Summary(
         episodes=len(scores),
         success_rate=float(np.mean([s.success for s in scores])) if scores else math.nan,
@@ -136,6 +172,8 @@ def summarize(scores: list[EpisodeScore]) -> Summary:
         std_return=float(rets.std()) if scores else math.nan,
         mean_return_fraction=float(fracs.mean()) if scores else math.nan,
         path_ratio=ratio,
+        clear_success=rate([s for s in scores if not s.blocked]),
+        blocked_success=rate([s for s in scores if s.blocked]),
     )
 
 
@@ -176,6 +214,10 @@ def evaluate(program: Program, cfg: EvalConfig | None = None) -> EvalReport:
     """
     cfg = cfg or EvalConfig()
     layout = load_arena().layout
+    if cfg.goals is not None:
+        unknown = [g for g in cfg.goals if g not in layout.goals]
+        if unknown:
+            raise ValueError(f"goal {unknown[0]} is not a corner of the arena {layout.goals}")
     pairs = corner_starts(layout, cfg)
     # ~1,000 episodes/s on one core: below a few thousand, starting processes costs more.
     workers = cfg.workers or ((os.cpu_count() or 1) if len(pairs) >= 2000 else 1)

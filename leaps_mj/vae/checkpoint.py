@@ -133,3 +133,34 @@ def export_weights(checkpoint: str | Path, out: str | Path) -> None:
     data = load_checkpoint(checkpoint)
     keep = ("model_config", "model_state", "train_config", "epoch", "metrics", "data")
     save_checkpoint(out, {k: data[k] for k in keep if k in data})
+
+
+def fingerprint(model: ProgramVAE) -> dict[str, Any]:
+    """What identifies a VAE to the stages trained on it: its config and a hash of its weights.
+
+    A meta-controller records it and refuses a VAE whose fingerprint differs (its latents would
+    decode to other programs)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return {"model_config": model.config.to_dict(), "weights_sha256": h.hexdigest()}
+
+
+def check_fingerprint(saved: dict[str, Any], model: ProgramVAE, where: str) -> None:
+    """Raises CheckpointMismatch naming what differs between ``saved`` and ``model``."""
+    ours = fingerprint(model)
+    for key, theirs in sorted(saved.get("model_config", {}).items()):
+        if ours["model_config"].get(key) != theirs:
+            raise CheckpointMismatch(
+                f"{where}: trained with a VAE whose {key} is {theirs!r}, this VAE's is "
+                f"{ours['model_config'].get(key)!r}"
+            )
+    if saved.get("weights_sha256") != ours["weights_sha256"]:
+        raise CheckpointMismatch(
+            f"{where}: trained with another VAE (weights sha256 "
+            f"{str(saved.get('weights_sha256'))[:12]}..., "
+            f"this VAE's {ours['weights_sha256'][:12]}...): pass the VAE it was trained with"
+        )

@@ -74,17 +74,20 @@ def run_document(trajs: Sequence[Trajectory], mode: str, program: str) -> dict:
 
 
 def eval_lines(report) -> list[str]:
-    """A table of an EvalReport: per corner and overall."""
-    head = ("goal", "n", "success", "return", "of bound", "path/shortest")
-    widths = (10, 4, 7, 15, 8, 13)
+    """A table of an EvalReport: per corner and overall, success on clear and blocked starts."""
+    head = ("goal", "n", "success", "clear", "blocked", "return", "of bound", "path/shortest")
+    widths = (10, 4, 7, 7, 7, 15, 8, 13)
     rows = ["  ".join(f"{h:>{w}}" for h, w in zip(head, widths, strict=True))]
+
+    def pct(v: float | None) -> str:
+        return f"{100 * v:.1f}%" if v is not None else "-"
 
     def row(name: str, s) -> str:
         ratio = f"{s.path_ratio:.3f}" if s.path_ratio is not None else "-"
         return (
-            f"{name:>10}  {s.episodes:>4}  {100 * s.success_rate:>6.1f}%  "
-            f"{s.mean_return:>7.2f} +- {s.std_return:<5.2f}  {s.mean_return_fraction:>8.3f}  "
-            f"{ratio:>13}"
+            f"{name:>10}  {s.episodes:>4}  {pct(s.success_rate):>7}  {pct(s.clear_success):>7}  "
+            f"{pct(s.blocked_success):>7}  {s.mean_return:>7.2f} +- {s.std_return:<5.2f}  "
+            f"{s.mean_return_fraction:>8.3f}  {ratio:>13}"
         )
 
     for goal, s in sorted(report.per_corner().items()):

@@ -1,0 +1,227 @@
+"""CEM in the VAE's latent space: sample -> decode -> evaluate -> select -> update; then polish."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.tokens import HAS_PARAM, PARAM_HI, PARAM_LO
+from leaps_mj.search.fitness import FitnessPool, ProgramScore, canonical
+
+
+@dataclass(frozen=True)
+class CEMConfig:
+    """The cross-entropy method over latents, with restarts and a parameter polish."""
+
+    population: int = 64
+    """Candidates per iteration (the current mean is scored too, as one more)."""
+    elite_frac: float = 0.125
+    """Share of the population whose mean becomes the next mean."""
+    sigma: float = 0.5
+    """Standard deviation of the Gaussian around the mean (fixed: adapting it from the elites
+    collapsed early on this latent space)."""
+    iterations: int = 40
+    """Iterations in all, restarts included."""
+    patience: int = 6
+    """Iterations without a better best before a restart (or the end, when none is left)."""
+    restarts: int = 3
+    """Restarts from the best latent so far, with the initial sigma."""
+    polish_evals: int = 4000
+    """Program episodes for tuning the best program's parameters with its structure fixed
+    (CMA-ES on the parameters as fractions of their ranges); 0 turns the polish off."""
+    polish_sigma: float = 0.1
+    """CMA-ES initial step, as a fraction of each parameter's range."""
+
+    def __post_init__(self) -> None:
+        checks = {
+            "population": self.population >= 2,
+            "elite_frac": 0.0 < self.elite_frac <= 1.0,
+            "sigma": math.isfinite(self.sigma) and self.sigma > 0.0,
+            "iterations": self.iterations >= 1,
+            "patience": self.patience >= 1,
+            "restarts": self.restarts >= 0,
+            "polish_evals": self.polish_evals >= 0,
+            "polish_sigma": math.isfinite(self.polish_sigma) and 0.0 < self.polish_sigma <= 1.0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"CEMConfig.{name} is out of range: {getattr(self, name)!r}")
+
+    @property
+    def elites(self) -> int:
+        return max(1, round(self.population * self.elite_frac))
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """One CEM iteration, as the result records it."""
+
+    iteration: int
+    restart: int
+    best_fitness: float  # best so far, over the whole search
+    iteration_best: float  # best of this iteration's population
+    elite_mean: float  # mean fitness of this iteration's elites
+    sigma: float
+    evaluations: int  # program episodes so far (cache hits cost none)
+    distinct: int  # distinct programs scored so far
+
+
+@dataclass
+class Found:
+    """The best program of a search stage, with its latent (None once polished) and score."""
+
+    program: Program
+    z: np.ndarray | None
+    score: ProgramScore
+
+
+@dataclass
+class CEMResult:
+    best: Found
+    iterations: list[Iteration] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+Decoder = Callable[[np.ndarray], list[Program]]
+
+
+def cem(
+    decode: Decoder,
+    pool: FitnessPool,
+    init_mean: np.ndarray,
+    cfg: CEMConfig,
+    rng: np.random.Generator,
+    on_iteration: Callable[[Iteration], None] | None = None,
+) -> CEMResult:
+    """Searches latent space from ``init_mean`` for the program of highest fitness.
+
+    Args:
+        decode: Latents (n, D) -> programs (the VAE's masked greedy decode).
+        pool: Scores programs on the training starts.
+        init_mean: Where the search starts (the meta-controller's output, or the prior's mean).
+        cfg: Population, elites, sigma, iterations, restarts.
+        rng: The only source of randomness.
+        on_iteration: Called after each iteration (a progress bar).
+    """
+    t0 = time.perf_counter()
+    mean = np.asarray(init_mean, np.float64).copy()
+    best: Found | None = None
+    result = CEMResult(best=None)  # type: ignore[arg-type]
+    restart, stale = 0, 0
+    for it in range(cfg.iterations):
+        # sample: the mean itself first, then the population around it
+        eps = rng.standard_normal((cfg.population, mean.size))
+        z = np.vstack([mean[None], mean[None] + cfg.sigma * eps])  # (P + 1, D)
+        # decode and evaluate
+        programs = [canonical(p) for p in decode(z.astype(np.float32))]
+        scores = pool.score(programs)
+        fitness = np.array([s.fitness for s in scores])
+        # select (stable: ties keep the earlier candidate, so runs repeat exactly)
+        order = np.argsort(-fitness, kind="stable")
+        elite = order[: cfg.elites]
+        top = int(order[0])
+        if best is None or fitness[top] > best.score.fitness + 1e-9:
+            best = Found(programs[top], z[top].copy(), scores[top])
+            stale = 0
+        else:
+            stale += 1
+        # update
+        mean = z[elite].mean(axis=0)
+        rec = Iteration(
+            iteration=it,
+            restart=restart,
+            best_fitness=best.score.fitness,
+            iteration_best=float(fitness[top]),
+            elite_mean=float(fitness[elite].mean()),
+            sigma=cfg.sigma,
+            evaluations=pool.evaluations,
+            distinct=pool.distinct,
+        )
+        result.iterations.append(rec)
+        if on_iteration is not None:
+            on_iteration(rec)
+        if stale >= cfg.patience:
+            if restart >= cfg.restarts:
+                break
+            restart, stale = restart + 1, 0
+            mean = best.z.astype(np.float64).copy()
+    result.best = best
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+# --- polish: the parameters of a found structure ----------------------------------------------
+
+
+def parameter_slots(program: Program) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Token ids, parameters and the indices of the parameterised tokens of ``program``."""
+    seq = program.to_tokens()
+    idx = np.flatnonzero(HAS_PARAM[seq.ids])
+    return seq.ids, seq.params.astype(np.float64), idx
+
+
+def with_parameters(program: Program, units: np.ndarray) -> Program:
+    """``program`` with its parameters set from fractions of their ranges (rounded to the printed
+    precision, so the text written is the program scored)."""
+    ids, params, idx = parameter_slots(program)
+    lo, hi = PARAM_LO[ids[idx]].astype(np.float64), PARAM_HI[ids[idx]].astype(np.float64)
+    values = np.clip(np.round(lo + np.clip(units, 0.0, 1.0) * (hi - lo), 3), lo, hi)
+    params = params.copy()
+    params[idx] = values
+    return canonical(Program.from_tokens(ids, params))
+
+
+def parameter_units(program: Program) -> np.ndarray:
+    ids, params, idx = parameter_slots(program)
+    lo, hi = PARAM_LO[ids[idx]].astype(np.float64), PARAM_HI[ids[idx]].astype(np.float64)
+    return (params[idx] - lo) / (hi - lo)
+
+
+def polish(
+    found: Found, pool: FitnessPool, cfg: CEMConfig, seed: int, progress: Callable | None = None
+) -> Found:
+    """Tunes the parameters of ``found.program`` with its structure fixed (CMA-ES, ``cma``).
+
+    Returns the better of the input and the best tuned program (the input when nothing beat it).
+    """
+    import cma
+
+    x0 = parameter_units(found.program)
+    if x0.size == 0 or cfg.polish_evals == 0:
+        return found
+    budget = cfg.polish_evals
+    start_evals = pool.evaluations
+    opts = {
+        "bounds": [0.0, 1.0],
+        "seed": seed + 1,  # cma treats 0 as "pick one"
+        "verbose": -9,
+        "popsize": max(8, 4 + int(3 * math.log(x0.size))),
+        "tolfun": 1e-6,
+    }
+    es = cma.CMAEvolutionStrategy(np.clip(x0, 0.02, 0.98), cfg.polish_sigma, opts)
+    best = found
+    while not es.stop() and pool.evaluations - start_evals < budget:
+        xs = es.ask()
+        programs = [with_parameters(found.program, np.asarray(x)) for x in xs]
+        scores = pool.score(programs)
+        es.tell(xs, [-s.fitness for s in scores])
+        for p, s in zip(programs, scores, strict=True):
+            if s.fitness > best.score.fitness + 1e-9:
+                best = Found(p, None, s)
+        if progress is not None:
+            progress(best.score.fitness, pool.evaluations - start_evals)
+    return best
+
+
+def prior_mean(dim: int) -> np.ndarray:
+    """The prior's mean: where a search without a meta-controller starts."""
+    return np.zeros(dim)
+
+
+def mean_latent(latents: Sequence[np.ndarray]) -> np.ndarray:
+    return np.mean(np.asarray(latents, np.float64), axis=0)

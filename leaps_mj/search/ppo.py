@@ -1,0 +1,289 @@
+"""The PPO meta-controller: stable-baselines3 wiring, checkpoints that resume, the card, loading."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
+
+CARD_SCHEMA = 1
+CHECKPOINT = "checkpoint.zip"  # SB3's own format, in the run directory
+CARD = "card.json"  # beside it: config, VAE fingerprint, timesteps done, wall time, curve
+SHIPPED = "meta_controller"  # leaps_mj/weights/meta_controller.{zip,json}
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO on the latent env (SB3 defaults where not named)."""
+
+    timesteps: int = 20_000
+    """Program episodes to train on (one decision each)."""
+    seed: int = 0
+    """Seeds the policy, the envs and their episodes."""
+    n_envs: int = 8
+    """DummyVecEnv copies (on 2 cores SubprocVecEnv measured ~2x slower)."""
+    n_steps: int = 64
+    """Decisions per env per rollout: a rollout is n_envs x n_steps episodes."""
+    batch_size: int = 128
+    n_epochs: int = 10
+    learning_rate: float = 3e-4
+    gamma: float = 0.0
+    """One decision per episode: nothing to discount."""
+    ent_coef: float = 0.0
+    log_std_init: float = 0.0
+    """Initial policy std in latent units (1: samples look like the prior's)."""
+    net_arch: tuple[int, ...] = (64, 64)
+    checkpoint_every: int = 2048
+    """Timesteps between checkpoints (each written atomically)."""
+    env: LatentEnvConfig = field(default_factory=LatentEnvConfig)
+
+    def __post_init__(self) -> None:
+        ints = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every")
+        for name in ints:
+            if getattr(self, name) < 1:
+                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("learning_rate", "gamma", "ent_coef", "log_std_init"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"PPOConfig.{name} must be finite, got {getattr(self, name)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PPOConfig:
+        d = dict(d)
+        env = d.pop("env", {})
+        if env.get("goal") is not None:
+            env["goal"] = tuple(env["goal"])
+        return cls(**{**d, "net_arch": tuple(d["net_arch"])}, env=LatentEnvConfig(**env))
+
+
+def _atomic_json(path: Path, doc: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, path)
+
+
+def _make_vec_env(vae, cfg: PPOConfig):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    return make_vec_env(
+        lambda: LatentProgramEnv(vae, cfg.env),
+        n_envs=cfg.n_envs,
+        seed=cfg.seed,
+        vec_env_cls=DummyVecEnv,
+    )
+
+
+def _callback(run_dir: Path, cfg: PPOConfig, card: dict, progress: bool):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Logger(BaseCallback):
+        """Per-rollout return and success (curve), TensorBoard scalars, atomic checkpoints."""
+
+        def __init__(self):
+            super().__init__()
+            self.returns: list[float] = []
+            self.successes: list[float] = []
+            self.last_save = 0
+            self.bar = None
+            self.t0 = time.perf_counter()
+
+        def _on_training_start(self) -> None:
+            if progress:
+                from tqdm import tqdm
+
+                self.bar = tqdm(
+                    total=cfg.timesteps, initial=self.num_timesteps, unit="ep", desc="train-ppo"
+                )
+            self.last_save = self.num_timesteps
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                self.returns.append(float(info["return"]))
+                self.successes.append(float(info["success"]))
+            if self.bar is not None:
+                self.bar.update(len(self.locals["infos"]))
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if self.returns:
+                point = {
+                    "timesteps": int(self.num_timesteps),
+                    "return": float(np.mean(self.returns)),
+                    "success": float(np.mean(self.successes)),
+                }
+                card["curve"].append(point)
+                self.logger.record("rollout/program_return", point["return"])
+                self.logger.record("rollout/program_success", point["success"])
+                if self.bar is not None:
+                    self.bar.set_postfix(ret=f"{point['return']:.1f}", ok=f"{point['success']:.2f}")
+                self.returns, self.successes = [], []
+            if self.num_timesteps - self.last_save >= cfg.checkpoint_every:
+                self.save()
+
+        def save(self) -> None:
+            card["timesteps_done"] = int(self.num_timesteps)
+            card["seconds"] = card.get("seconds_before", 0.0) + time.perf_counter() - self.t0
+            tmp = run_dir / (CHECKPOINT + ".tmp.zip")
+            self.model.save(tmp)
+            os.replace(tmp, run_dir / CHECKPOINT)
+            _atomic_json(run_dir / CARD, card)
+            self.last_save = self.num_timesteps
+
+        def _on_training_end(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+
+    return Logger()
+
+
+@dataclass(frozen=True)
+class TrainedMetaController:
+    run_dir: Path
+    card: dict[str, Any]
+
+
+def train_ppo(
+    vae,
+    run_dir: str | Path,
+    cfg: PPOConfig,
+    *,
+    vae_path: str = "shipped",
+    resume: bool = False,
+    progress: bool = True,
+) -> TrainedMetaController:
+    """Trains the meta-controller; writes RUN/checkpoint.zip, RUN/card.json and TensorBoard logs.
+
+    With ``resume`` it continues RUN/checkpoint.zip (the card's config must equal ``cfg`` but for
+    ``timesteps``, which may grow).
+
+    Raises:
+        FileExistsError: RUN holds a run and ``resume`` is off.
+        FileNotFoundError: ``resume`` and no checkpoint in RUN.
+        CheckpointMismatch: the checkpoint was trained with another config or VAE.
+    """
+    import torch
+    from stable_baselines3 import PPO
+
+    from leaps_mj.vae.checkpoint import CheckpointMismatch, check_fingerprint, fingerprint
+
+    run_dir = Path(run_dir)
+    ckpt = run_dir / CHECKPOINT
+    if resume:
+        if not ckpt.exists():
+            raise FileNotFoundError(f"{ckpt}: no checkpoint to resume")
+        card = json.loads((run_dir / CARD).read_text())
+        saved = {**card["config"], "timesteps": cfg.timesteps}
+        if saved != cfg.to_dict():
+            key = next(k for k in saved if saved[k] != cfg.to_dict()[k])
+            raise CheckpointMismatch(
+                f"{run_dir}: config field {key} is {saved[key]!r} in the run but "
+                f"{cfg.to_dict()[key]!r} here"
+            )
+        check_fingerprint(card["vae"], vae, str(run_dir))
+        card["seconds_before"] = card.get("seconds", 0.0)
+    else:
+        if ckpt.exists():
+            raise FileExistsError(f"{run_dir}: holds a run already (--resume continues it)")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        card = {
+            "schema_version": CARD_SCHEMA,
+            "config": cfg.to_dict(),
+            "vae": {**fingerprint(vae), "path": vae_path},
+            "timesteps_done": 0,
+            "seconds": 0.0,
+            "curve": [],
+        }
+    torch.set_num_threads(1)
+    env = _make_vec_env(vae, cfg)
+    tb = str(run_dir / "tb")
+    if resume:
+        model = PPO.load(ckpt, env=env, device="cpu", tensorboard_log=tb)
+    else:
+        model = PPO(
+            "MlpPolicy",
+            env,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs,
+            learning_rate=cfg.learning_rate,
+            gamma=cfg.gamma,
+            ent_coef=cfg.ent_coef,
+            policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init},
+            seed=cfg.seed,
+            device="cpu",
+            tensorboard_log=tb,
+            verbose=0,
+        )
+    callback = _callback(run_dir, cfg, card, progress)
+    remaining = cfg.timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=callback, reset_num_timesteps=not resume, tb_log_name="ppo")
+    callback.model = model
+    callback.num_timesteps = model.num_timesteps
+    card["config"] = cfg.to_dict()
+    callback.save()
+    env.close()
+    return TrainedMetaController(run_dir, card)
+
+
+# --- using a trained meta-controller -------------------------------------------------------
+
+
+class MetaController:
+    """A trained policy that maps a start observation to a latent program."""
+
+    def __init__(self, model, card: dict[str, Any], source: str):
+        self.model = model
+        self.card = card
+        self.source = source
+
+    def latents(self, observations: np.ndarray) -> np.ndarray:
+        """Deterministic latents (n, D) for start observations (n, obs_dim)."""
+        z, _ = self.model.predict(np.asarray(observations, np.float32), deterministic=True)
+        b = self.card["config"]["env"]["bound"]
+        return np.clip(np.asarray(z, np.float64), -b, b)
+
+
+def shipped_meta_controller_path() -> Path:
+    return Path(str(resources.files("leaps_mj") / "weights" / (SHIPPED + ".zip")))
+
+
+def load_meta_controller(path: str | Path | None, vae) -> MetaController:
+    """Loads a meta-controller (a run directory, its checkpoint.zip, or a shipped .zip with its
+    .json card beside it) and checks it was trained with ``vae``.
+
+    Raises:
+        FileNotFoundError: no checkpoint or card there.
+        CheckpointMismatch: trained with another VAE (the message names what differs).
+    """
+    from stable_baselines3 import PPO
+
+    from leaps_mj.vae.checkpoint import check_fingerprint
+
+    path = shipped_meta_controller_path() if path is None else Path(path)
+    if path.is_dir():
+        zip_path, card_path = path / CHECKPOINT, path / CARD
+    else:
+        zip_path = path
+        card_path = path.with_suffix(".json") if path.name != CHECKPOINT else path.parent / CARD
+    for p in (zip_path, card_path):
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: no such file (a meta-controller is a .zip and its card)")
+    card = json.loads(card_path.read_text())
+    check_fingerprint(card.get("vae", {}), vae, str(path))
+    model = PPO.load(zip_path, device="cpu")
+    return MetaController(model, card, str(path))

@@ -1,0 +1,228 @@
+"""A whole search: training starts, warm start, CEM, polish, and the held-out judgement."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.printer import to_line, to_text
+from leaps_mj.dsl.simplify import simplify
+from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish, prior_mean
+from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
+from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_starts
+from leaps_mj.sim.arena import load_arena
+
+RESULT_SCHEMA = 1
+HELDOUT_OFFSET = 1_000_000
+"""Held-out starts use seed + HELDOUT_OFFSET in the ``eval`` yardstick's (seed, corner) streams,
+apart from the training starts' (seed, corner, TRAIN_STREAM) streams."""
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Everything that decides a search's result (the VAE and meta-controller aside)."""
+
+    goals: tuple[tuple[float, float], ...]
+    """Goal corners searched together: one program for all of them."""
+    seed: int = 0
+    """Seeds training starts, CEM and polish."""
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    fitness: FitnessConfig = field(default_factory=FitnessConfig)
+    heldout_per_corner: int = 250
+    """Held-out starts per corner for the judgement (0: skip it)."""
+    workers: int = 0
+    """Processes scoring candidates; 0: one per core."""
+
+    def __post_init__(self) -> None:
+        if not self.goals:
+            raise ValueError("a search needs at least one goal corner")
+        if self.heldout_per_corner < 0:
+            raise ValueError(f"heldout_per_corner must be >= 0, got {self.heldout_per_corner}")
+        if self.workers < 0:
+            raise ValueError(f"workers must be >= 0, got {self.workers}")
+
+    @property
+    def heldout_seed(self) -> int:
+        return self.seed + HELDOUT_OFFSET
+
+    def heldout_config(self) -> EvalConfig:
+        return EvalConfig(
+            per_corner=max(1, self.heldout_per_corner),
+            seed=self.heldout_seed,
+            mode=self.fitness.mode,
+            goals=self.goals,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class SearchResult:
+    config: SearchConfig
+    init: str  # "meta-controller" or "prior"
+    pairs: list
+    cem: CEMResult
+    final: Found  # after the polish (the CEM best when it was off or found nothing better)
+    evaluations: int
+    distinct: int
+    seconds: float
+    heldout: EvalReport | None = None
+    heldout_before_polish: EvalReport | None = None
+    sources: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def program(self) -> Program:
+        return self.final.program
+
+
+def _score_json(s: ProgramScore) -> dict[str, float]:
+    return asdict(s)
+
+
+def _heldout_json(r: EvalReport | None) -> dict | None:
+    if r is None:
+        return None
+    doc = r.to_json()
+    doc.pop("episodes")
+    return doc
+
+
+def length(program: Program) -> dict[str, int]:
+    from leaps_mj.dsl.ast import walk
+
+    return {"statements": sum(1 for _ in walk(program.body)), "tokens": len(program)}
+
+
+def run_search(
+    vae,
+    cfg: SearchConfig,
+    meta_controller=None,
+    on_iteration: Callable | None = None,
+    on_polish: Callable | None = None,
+    sources: dict[str, Any] | None = None,
+) -> SearchResult:
+    """Searches one program for ``cfg.goals`` and judges it on held-out starts.
+
+    Args:
+        vae: The program VAE (its masked greedy decode turns latents into programs).
+        cfg: The search.
+        meta_controller: Warm start: CEM begins at the mean of its latents for the training
+            starts; None begins at the prior's mean.
+        on_iteration, on_polish: Progress callbacks.
+        sources: What to record of where the VAE and meta-controller came from.
+    """
+    import torch
+
+    t0 = time.perf_counter()
+    layout = load_arena().layout
+    pairs = training_starts(layout, cfg.goals, cfg.fitness)
+    # The pool forks before this process does any torch work of its own.
+    with FitnessPool(pairs, cfg.fitness, cfg.workers) as pool:
+        torch.set_num_threads(1)
+        if meta_controller is not None:
+            from leaps_mj.sim.observation import ObservationBuilder
+
+            obs = ObservationBuilder(layout)
+            o = np.stack([obs.vector(start, goal) for goal, start in pairs])
+            init = meta_controller.latents(o).mean(axis=0)
+            init_name = "meta-controller"
+        else:
+            init = prior_mean(vae.config.latent_dim)
+            init_name = "prior"
+        rng = np.random.default_rng([cfg.seed, 2])
+        result = cem(vae.decode, pool, init, cfg.cem, rng, on_iteration)
+        final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
+        evaluations, distinct = pool.evaluations, pool.distinct
+    out = SearchResult(
+        config=cfg,
+        init=init_name,
+        pairs=pairs,
+        cem=result,
+        final=final,
+        evaluations=evaluations,
+        distinct=distinct,
+        seconds=time.perf_counter() - t0,
+        sources=sources or {},
+    )
+    if cfg.heldout_per_corner > 0:
+        hc = cfg.heldout_config()
+        out.heldout = evaluate(final.program, hc)
+        if final.program != result.best.program:
+            out.heldout_before_polish = evaluate(result.best.program, hc)
+        else:
+            out.heldout_before_polish = out.heldout
+    return out
+
+
+def program_json(program: Program, score: ProgramScore, z: np.ndarray | None) -> dict[str, Any]:
+    simple = simplify(program).program
+    return {
+        "text": to_text(program),
+        "line": to_line(program),
+        "simplified": to_text(simple),
+        "length": length(program),
+        "simplified_length": length(simple),
+        "fitness": _score_json(score),
+        "latent": None if z is None else [float(v) for v in z],
+    }
+
+
+def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -> dict[str, Any]:
+    """The ``result.json`` document (``logged``: the best program's episode from a start)."""
+    doc: dict[str, Any] = {
+        "schema_version": RESULT_SCHEMA,
+        "mode": r.config.fitness.mode,
+        "goals": [list(g) for g in r.config.goals],
+        "seed": r.config.seed,
+        "heldout_seed": r.config.heldout_seed,
+        "config": r.config.to_dict(),
+        "init": r.init,
+        "sources": r.sources,
+        "best": program_json(
+            r.final.program, r.final.score, r.cem.best.z if r.final is r.cem.best else None
+        ),
+        "cem_best": program_json(r.cem.best.program, r.cem.best.score, r.cem.best.z),
+        "polished": r.final is not r.cem.best,
+        "iterations": [asdict(i) for i in r.cem.iterations],
+        "evaluations": r.evaluations,
+        "distinct_programs": r.distinct,
+        "seconds": r.seconds,
+        "cem_seconds": r.cem.seconds,
+        "training_starts": [{"goal": list(g), "start": list(s)} for g, s in r.pairs],
+        "heldout": _heldout_json(r.heldout),
+        "heldout_before_polish": _heldout_json(r.heldout_before_polish),
+        "eval_command": eval_command,
+    }
+    if logged is not None:
+        doc["logged_episode"] = {
+            "start": list(logged.start),
+            "final": list(logged.final),
+            "goal": list(logged.goal),
+            "return": logged.episode_return,
+            "success": logged.success,
+            "trajectory": logged.poses.tolist(),
+        }
+    return doc
+
+
+def corners_from_text(text: str, layout_goals: Sequence[tuple[float, float]]):
+    """``all`` -> every corner; ``X,Y`` -> that corner (ValueError naming the value otherwise)."""
+    if text.strip().lower() == "all":
+        return tuple(layout_goals)
+    try:
+        xy = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        xy = ()
+    if len(xy) != 2 or not all(math.isfinite(v) for v in xy):
+        raise ValueError(f"--goal takes X,Y or all, got {text!r}")
+    if xy not in layout_goals:
+        corners = ", ".join(f"{g[0]:g},{g[1]:g}" for g in layout_goals)
+        raise ValueError(f"--goal {text}: not a goal corner of the arena ({corners}, or all)")
+    return (xy,)

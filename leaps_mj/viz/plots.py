@@ -1,0 +1,97 @@
+"""Figures from recorded results: CEM curves, meta-controller training, final poses."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from leaps_mj.sim.arena import Layout  # noqa: E402
+
+
+def _save(fig, path: str | Path) -> Path:
+    """Saves atomically (temp file, then rename): a figure is whole or absent."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def cem_curve(iterations: Sequence[dict], path: str | Path, title: str = "CEM") -> Path:
+    """Best-so-far, iteration best and elite-mean fitness against program evaluations."""
+    ev = np.array([i["evaluations"] for i in iterations])
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(ev, [i["best_fitness"] for i in iterations], lw=2, label="best so far")
+    ax.plot(ev, [i["iteration_best"] for i in iterations], lw=1, alpha=0.7, label="iteration best")
+    ax.plot(ev, [i["elite_mean"] for i in iterations], lw=1, alpha=0.7, label="elite mean")
+    for k in sorted({i["restart"] for i in iterations})[1:]:
+        first = next(i for i in iterations if i["restart"] == k)
+        ax.axvline(first["evaluations"], color="grey", ls=":", lw=1)
+    ax.set_xlabel("program episodes (evaluations)")
+    ax.set_ylabel("fitness (return + bonus x success)")
+    ax.set_title(title + "  (dotted: restarts)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    return _save(fig, path)
+
+
+def training_curve(curve: Sequence[dict], path: str | Path, title: str = "PPO") -> Path:
+    """Mean return and success rate per rollout against timesteps."""
+    t = [c["timesteps"] for c in curve]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(t, [c["return"] for c in curve], color="C0", label="return")
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel("mean episode return", color="C0")
+    ax2 = ax.twinx()
+    ax2.plot(t, [100 * c["success"] for c in curve], color="C1", label="success")
+    ax2.set_ylabel("success (%)", color="C1")
+    ax2.set_ylim(0, 100)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def _arena(ax, layout: Layout) -> None:
+    for b in layout.obstacles:
+        ax.add_patch(plt.Rectangle((b.cx - b.hx, b.cy - b.hy), 2 * b.hx, 2 * b.hy, color="0.4"))
+    h = layout.goal_half_size
+    for gx, gy in layout.goals:
+        ax.add_patch(plt.Rectangle((gx - h, gy - h), 2 * h, 2 * h, color="C2", alpha=0.25))
+    ax.set_xlim(layout.xmin, layout.xmax)
+    ax.set_ylim(layout.ymin, layout.ymax)
+    ax.set_aspect("equal")
+
+
+def final_poses(
+    finals: np.ndarray, success: np.ndarray, layout: Layout, path: str | Path, title: str = ""
+) -> Path:
+    """Quiver plot of final positions and headings (green: reached the goal, red: did not)."""
+    finals = np.asarray(finals, float).reshape(-1, 3)
+    success = np.asarray(success, bool)
+    fig, ax = plt.subplots(figsize=(4.8, 4.8))
+    _arena(ax, layout)
+    for ok, color, label in ((True, "C2", "goal"), (False, "C3", "missed")):
+        f = finals[success == ok]
+        if len(f):
+            ax.quiver(
+                f[:, 0],
+                f[:, 1],
+                np.cos(f[:, 2]),
+                np.sin(f[:, 2]),
+                color=color,
+                scale=30,
+                width=0.004,
+                label=f"{label} ({len(f)})",
+            )
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.05), ncol=2, fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)

@@ -1,0 +1,149 @@
+"""CEM on a synthetic fitness, the polish, training starts and the fitness pool."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from leaps_mj.dsl.ast import Action, Program
+from leaps_mj.dsl.parser import parse
+from leaps_mj.dsl.printer import to_text
+from leaps_mj.dsl.tokens import Tok
+from leaps_mj.search.cem import CEMConfig, Found, cem, parameter_units, polish, with_parameters
+from leaps_mj.search.evaluate import EvalConfig, corner_starts, evaluate, is_blocked
+from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_starts
+from leaps_mj.sim.arena import load_arena
+
+LAYOUT = load_arena().layout
+
+
+class SyntheticPool:
+    """Scores MOVE/TURN programs by distance of their parameters to a target."""
+
+    def __init__(self, target: dict[Tok, float]):
+        self.target = target
+        self.evaluations = 0
+        self.cache: set[str] = set()
+
+    @property
+    def distinct(self) -> int:
+        return len(self.cache)
+
+    def score(self, programs):
+        out = []
+        for p in programs:
+            self.cache.add(to_text(p))
+            self.evaluations += 1
+            err = sum((s.param - self.target[s.kind]) ** 2 for s in p.body)
+            out.append(ProgramScore(fitness=-err, mean_return=-err, success_rate=0.0))
+        return out
+
+
+def decode_two(z: np.ndarray) -> list[Program]:
+    """Latent (n, 2) -> MOVE m; TURN t, parameters squashed into their ranges."""
+    m = 0.05 + 0.3 / (1 + np.exp(-z[:, 0]))
+    t = np.tanh(z[:, 1])
+    return [
+        Program((Action(Tok.MOVE, round(float(a), 3)), Action(Tok.TURN, round(float(b), 3))))
+        for a, b in zip(m, t, strict=True)
+    ]
+
+
+def test_cem_finds_the_optimum_of_a_synthetic_fitness():
+    pool = SyntheticPool({Tok.MOVE: 0.3, Tok.TURN: -0.6})
+    cfg = CEMConfig(population=32, iterations=30, sigma=0.3, patience=30, polish_evals=0)
+    res = cem(decode_two, pool, np.zeros(2), cfg, np.random.default_rng(0))
+    move, turn = res.best.program.body
+    assert move.param == pytest.approx(0.3, abs=0.01)
+    assert turn.param == pytest.approx(-0.6, abs=0.02)
+    # best-so-far never falls, and the records count the pool's work
+    best = [r.best_fitness for r in res.iterations]
+    assert best == sorted(best)
+    assert res.iterations[-1].evaluations == pool.evaluations
+
+
+def test_cem_repeats_under_a_seed_and_restarts_when_stuck():
+    cfg = CEMConfig(population=8, iterations=12, sigma=0.5, patience=2, restarts=2, polish_evals=0)
+    runs = [
+        cem(
+            decode_two,
+            SyntheticPool({Tok.MOVE: 0.2, Tok.TURN: 0.1}),
+            np.zeros(2),
+            cfg,
+            np.random.default_rng(5),
+        )
+        for _ in range(2)
+    ]
+    assert runs[0].iterations == runs[1].iterations
+    assert to_text(runs[0].best.program) == to_text(runs[1].best.program)
+
+
+def test_polish_tunes_parameters_with_the_structure_fixed():
+    start = parse("MOVE 0.100; TURN 0.900")
+    pool = SyntheticPool({Tok.MOVE: 0.25, Tok.TURN: -0.3})
+    found = Found(start, None, pool.score([start])[0])
+    cfg = CEMConfig(polish_evals=400, polish_sigma=0.2)
+    tuned = polish(found, pool, cfg, seed=0)
+    assert [s.kind for s in tuned.program.body] == [Tok.MOVE, Tok.TURN]
+    assert tuned.score.fitness > found.score.fitness
+    assert tuned.program.body[0].param == pytest.approx(0.25, abs=0.02)
+    assert tuned.program.body[1].param == pytest.approx(-0.3, abs=0.05)
+
+
+def test_parameters_round_trip_through_units():
+    p = parse("IF NEAR_OBSTACLE 0.150 { TURN -0.500 } ELSE { MOVE 0.200 }")
+    u = parameter_units(p)
+    assert u.shape == (3,) and np.all((u >= 0) & (u <= 1))
+    assert to_text(with_parameters(p, u)) == to_text(p)
+
+
+def test_training_starts_are_stratified_and_fixed_by_the_seed():
+    cfg = FitnessConfig(per_corner=10, blocked_share=0.5, seed=3)
+    goals = LAYOUT.goals[:2]
+    pairs = training_starts(LAYOUT, goals, cfg)
+    assert pairs == training_starts(LAYOUT, goals, cfg)
+    assert len(pairs) == 20
+    for g in goals:
+        mine = [s for goal, s in pairs if goal == g]
+        assert sum(is_blocked(s, g, LAYOUT) for s in mine) == 5
+    # a corner's starts do not depend on the other corners searched, nor meet the yardstick's
+    assert training_starts(LAYOUT, goals[1:], cfg) == pairs[10:]
+    heldout = {s for _, s in corner_starts(LAYOUT, EvalConfig(per_corner=50, seed=3))}
+    assert not heldout & {s for _, s in pairs}
+
+
+def test_pool_scores_agree_with_the_yardstick_and_across_workers():
+    cfg = FitnessConfig(per_corner=3, seed=0)
+    goals = LAYOUT.goals[:1]
+    pairs = training_starts(LAYOUT, goals, cfg)
+    progs = [
+        parse("IF NOT FACING_GOAL 0.3 { TURN 0.5 } ELSE { MOVE 0.2 }"),
+        parse("MOVE 0.1"),
+        parse("MOVE 0.1"),  # a cache hit
+    ]
+    with FitnessPool(pairs, cfg, workers=1) as serial, FitnessPool(pairs, cfg, workers=2) as par:
+        a, b = serial.score(progs), par.score(progs)
+        assert a == b
+        assert serial.evaluations == 2 * len(pairs) and serial.distinct == 2
+    from leaps_mj.sim.env import ArenaEnv
+    from leaps_mj.sim.rollout import rollout
+
+    env = ArenaEnv(obs_mode="vector")
+    runs = [rollout(progs[0], env, goal=g, start=s, mode="cyclic") for g, s in pairs]
+    ret = np.mean([t.episode_return for t in runs])
+    succ = np.mean([t.success for t in runs])
+    assert a[0].mean_return == pytest.approx(ret)
+    assert a[0].fitness == pytest.approx(ret + cfg.success_bonus * succ)
+
+
+def test_eval_reports_clear_and_blocked_starts_and_one_corner():
+    prog = parse("IF NOT FACING_GOAL 0.3 { TURN 0.5 } ELSE { MOVE 0.2 }")
+    full = evaluate(prog, EvalConfig(per_corner=12, seed=2, mode="cyclic"))
+    one = evaluate(prog, EvalConfig(per_corner=12, seed=2, mode="cyclic", goals=[(1.0, 1.0)]))
+    assert [e for e in full.episodes if e.goal == (1.0, 1.0)] == one.episodes
+    s = full.overall()
+    blocked = [e for e in full.episodes if e.blocked]
+    assert 0 < len(blocked) < len(full.episodes)
+    assert s.blocked_success == pytest.approx(np.mean([e.success for e in blocked]))
+    with pytest.raises(ValueError, match="not a corner"):
+        evaluate(prog, EvalConfig(per_corner=2, goals=[(0.5, 0.9)]))

@@ -1,0 +1,100 @@
+"""`leaps-mj search` and `train-ppo` end to end on the shipped VAE, with tiny budgets."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from leaps_mj.cli import main
+
+TINY = [
+    "--iterations",
+    "2",
+    "--population",
+    "8",
+    "--polish-evals",
+    "48",
+    "--train-per-corner",
+    "4",
+    "--heldout-per-corner",
+    "20",
+    "--no-progress",
+]
+
+
+def _search(out, *extra, seed="0", goal="1,1"):
+    args = ["search", "--goal", goal, "--seed", seed, "--out", str(out), *TINY, *extra]
+    assert main(args) == 0
+    return json.loads((out / "result.json").read_text())
+
+
+def test_search_writes_its_outputs_and_the_heldout_figure_is_evals(tmp_path, capsys):
+    doc = _search(tmp_path / "s", "--no-ppo")
+    out = tmp_path / "s"
+    for name in ("best.prog", "cem.png", "best.mp4", "best.rrd"):
+        assert (out / name).stat().st_size > 0
+    assert doc["schema_version"] == 1 and doc["mode"] == "cyclic" and doc["init"] == "prior"
+    assert doc["goals"] == [[1.0, 1.0]] and len(doc["training_starts"]) == 4
+    assert len(doc["iterations"]) == 2 and doc["evaluations"] > 0
+    assert doc["best"]["length"]["tokens"] > 0
+    assert doc["logged_episode"]["start"] == doc["training_starts"][0]["start"]
+    heldout = doc["heldout"]
+    assert heldout["config"]["seed"] != doc["seed"]
+    # the printed command reproduces the held-out figure exactly
+    command = doc["eval_command"].split()
+    assert command[:2] == ["leaps-mj", "eval"] and command[2] == str(out / "best.prog")
+    capsys.readouterr()
+    assert main([*command[1:], "--json"]) == 0
+    fresh = json.loads(capsys.readouterr().out)
+    assert fresh["overall"] == heldout["overall"]
+    assert fresh["corners"] == heldout["corners"]
+
+
+def test_same_seed_same_program_serial_and_parallel(tmp_path):
+    a = _search(tmp_path / "a", "--no-ppo", "--workers", "1", "--no-video", seed="3")
+    b = _search(tmp_path / "b", "--no-ppo", "--workers", "2", "--no-video", seed="3")
+    assert a["best"]["text"] == b["best"]["text"]
+    assert a["iterations"] == b["iterations"]
+    c = _search(tmp_path / "c", "--no-ppo", "--workers", "1", "--no-video", seed="4")
+    assert c["training_starts"] != a["training_starts"]
+
+
+def test_search_from_a_trained_meta_controller(tmp_path, capsys):
+    run = tmp_path / "ppo"
+    assert (
+        main(
+            [
+                "train-ppo",
+                "--out",
+                str(run),
+                "--timesteps",
+                "16",
+                "--figure-episodes",
+                "4",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (run / "training_curve.png").is_file() and (run / "final_poses.png").is_file()
+    doc = _search(tmp_path / "s", "--ppo", str(run), "--no-video", goal="all")
+    assert doc["init"] == "meta-controller" and doc["sources"]["meta_controller"] == str(run)
+    assert len(doc["goals"]) == 4 and len(doc["training_starts"]) == 16
+    assert len(doc["heldout"]["corners"]) == 4
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--goal", "0.5,0.5"], "not a goal corner"),
+        (["--goal", "north"], "--goal takes X,Y or all"),
+        (["--goal", "1,1", "--population", "1"], "population"),
+        (["--goal", "1,1", "--ppo", "nowhere.zip"], "nowhere.zip"),
+    ],
+)
+def test_search_refuses_bad_input_with_one_line(tmp_path, capsys, args, message):
+    assert main(["search", "--out", str(tmp_path / "x"), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "x").exists()

@@ -424,40 +424,136 @@ def _ppo_figures(vae, run_dir: Path, card: dict, episodes: int, seed: int) -> No
 HELDOUT_SEED_OFFSET = 1_000_000
 
 
-def _add_search(p: argparse.ArgumentParser) -> None:
+def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None:
     p.add_argument("--vae", default=None, metavar="CKPT", help="VAE checkpoint (default: shipped)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--ppo", default=None, metavar="CKPT", help="meta-controller (default: shipped)")
-    g.add_argument("--no-ppo", action="store_true", help="start CEM at the prior's mean")
+    if not baseline:
+        g = p.add_mutually_exclusive_group()
+        g.add_argument(
+            "--ppo", default=None, metavar="CKPT", help="meta-controller (default: shipped)"
+        )
+        g.add_argument("--no-ppo", action="store_true", help="start CEM at the prior's mean")
     p.add_argument("--goal", required=True, metavar="X,Y|all", help="a goal corner, or all four")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
+    p.add_argument("--budget", type=int, default=None, help="program episodes for the method")
     p.add_argument("--iterations", type=int, default=None, help="CEM iterations (default 40)")
     p.add_argument("--population", type=int, default=None, help="CEM population (default 64)")
-    p.add_argument("--sigma", type=float, default=None, help="CEM sigma (default 0.5)")
-    p.add_argument("--restarts", type=int, default=None, help="restarts (default 3)")
-    p.add_argument("--polish-evals", type=int, default=None, help="0 turns the polish off")
-    p.add_argument("--train-per-corner", type=int, default=None, help="training starts (16)")
+    p.add_argument("--sigma", type=float, default=None, help="CEM sigma (default: CEMConfig)")
+    p.add_argument("--restarts", type=int, default=None, help="CEM restarts (default 3)")
+    p.add_argument(
+        "--polish-evals", type=int, default=0 if baseline else None, help="0 turns the polish off"
+    )
+    p.add_argument("--train-per-corner", type=int, default=None, help="training starts (64)")
     p.add_argument("--heldout-per-corner", type=int, default=250, help="held-out starts (250)")
     p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
     p.add_argument("--no-video", action="store_true", help="skip best.mp4 and best.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _add_search(p: argparse.ArgumentParser) -> None:
+    _add_search_args(p)
+
+
+BASELINES = ("random", "hill-climb", "cem-prior", "ppo-neural")
+
+
+def _add_baseline(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", choices=BASELINES, help="the baseline")
+    _add_search_args(p, baseline=True)
+    p.add_argument(
+        "--env-steps", type=int, default=None, help="ppo-neural: primitives to train on (300k)"
+    )
+    p.add_argument(
+        "--policy", default=None, metavar="ZIP", help="ppo-neural: judge this policy, no training"
+    )
+
+
 def _cmd_search(args: argparse.Namespace) -> int:
+    return _search(args, method="cem", use_ppo=not args.no_ppo)
+
+
+def _cmd_baseline(args: argparse.Namespace) -> int:
+    if args.name == "ppo-neural":
+        return _neural_baseline(args)
+    method = "cem" if args.name == "cem-prior" else args.name
+    args.ppo = None
+    return _search(args, method=method, use_ppo=False)
+
+
+def _neural_baseline(args: argparse.Namespace) -> int:
+    import json
+    import os
+    from dataclasses import asdict, replace
+
+    from leaps_mj.search.evaluate import EvalConfig
+    from leaps_mj.search.neural import NeuralConfig, evaluate_policy, train_neural
+    from leaps_mj.search.search import HELDOUT_OFFSET, SCHEMA_VERSION_NEURAL
+    from leaps_mj.viz import plots
+    from leaps_mj.viz.text import eval_lines
+
+    out = Path(args.out)
+    _check_out(out)
+    goals = _corners(args.goal)
+    try:
+        cfg = NeuralConfig(seed=args.seed, goals=goals if len(goals) == 1 else None)
+        if args.env_steps is not None:
+            cfg = replace(cfg, env_steps=args.env_steps)
+        hc = EvalConfig(
+            per_corner=max(1, args.heldout_per_corner),
+            seed=args.seed + HELDOUT_OFFSET,
+            mode="cyclic",
+            goals=goals,
+        )
+    except ValueError as e:
+        raise UsageError(f"leaps-mj baseline: {e}") from e
+    out.mkdir(parents=True, exist_ok=True)
+    if args.policy:
+        from stable_baselines3 import PPO
+
+        if not Path(args.policy).is_file():
+            raise UsageError(f"leaps-mj baseline: --policy {args.policy}: no such file")
+        model, seconds, curve = PPO.load(args.policy, device="cpu"), None, []
+    else:
+        model, seconds, curve = train_neural(cfg, progress=not args.no_progress)
+        tmp = out / ".policy.tmp.zip"
+        model.save(tmp)
+        os.replace(tmp, out / "policy.zip")
+        plots.training_curve(curve, out / "training_curve.png", "PPO on primitives")
+    report = evaluate_policy(model, hc)
+    doc = report.to_json()
+    doc.pop("episodes")
+    result = {
+        "schema_version": SCHEMA_VERSION_NEURAL,
+        "method": "ppo-neural",
+        "goals": [list(g) for g in goals],
+        "seed": args.seed,
+        "config": asdict(cfg),
+        "policy": args.policy or str(out / "policy.zip"),
+        "env_steps": None if args.policy else cfg.env_steps,
+        "seconds": seconds,
+        "curve": curve,
+        "heldout": doc,
+    }
+    tmp = out / ".result.json.tmp"
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, out / "result.json")
+    print(
+        f"ppo-neural: {cfg.env_steps if not args.policy else 'given'} primitives"
+        + (f", trained in {seconds:.0f}s" if seconds else "")
+    )
+    print(f"held-out ({hc.per_corner} starts per corner, seed {hc.seed}):")
+    print("\n".join("  " + line for line in eval_lines(report)))
+    return 0
+
+
+def _search_config(args: argparse.Namespace, method: str):
     from dataclasses import replace
 
     from leaps_mj.search.cem import CEMConfig
     from leaps_mj.search.fitness import FitnessConfig
-    from leaps_mj.search.search import SearchConfig, run_search
-    from leaps_mj.vae.checkpoint import CheckpointMismatch
+    from leaps_mj.search.search import SearchConfig
 
-    out = Path(args.out)
-    if (out / "result.json").exists():
-        raise UsageError(f"{out}: holds a search result already; choose another --out")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a directory")
     goals = _corners(args.goal)
     cem_over = {
         "iterations": args.iterations,
@@ -471,19 +567,37 @@ def _cmd_search(args: argparse.Namespace) -> int:
         fit = FitnessConfig(mode=args.mode, seed=args.seed)
         if args.train_per_corner is not None:
             fit = replace(fit, per_corner=args.train_per_corner)
-        cfg = SearchConfig(
+        return SearchConfig(
             goals=goals,
             seed=args.seed,
             cem=cem_cfg,
             fitness=fit,
+            method=method,
+            budget=args.budget,
             heldout_per_corner=args.heldout_per_corner,
             workers=args.workers,
         )
     except ValueError as e:
-        raise UsageError(f"leaps-mj search: {e}") from e
+        raise UsageError(f"leaps-mj {args.command}: {e}") from e
+
+
+def _check_out(out: Path) -> None:
+    if (out / "result.json").exists():
+        raise UsageError(f"{out}: holds a result already; choose another --out")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a directory")
+
+
+def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
+    from leaps_mj.search.search import run_search
+    from leaps_mj.vae.checkpoint import CheckpointMismatch
+
+    out = Path(args.out)
+    _check_out(out)
+    cfg = _search_config(args, method)
     vae, vae_path = _load_vae_arg(args.vae)
     mc, mc_path = None, None
-    if not args.no_ppo:
+    if use_ppo:
         from leaps_mj.search.ppo import load_meta_controller, shipped_meta_controller_path
 
         mc_path = args.ppo or str(shipped_meta_controller_path())
@@ -501,11 +615,15 @@ def _cmd_search(args: argparse.Namespace) -> int:
     if not args.no_progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.cem.iterations, unit="it", desc="cem", file=sys.stderr)
+        if method == "cem":
+            bar = tqdm(total=cfg.cem.iterations, unit="it", desc="cem", file=sys.stderr)
+        else:
+            total = cfg.episode_budget
+            bar = tqdm(total=total, unit="ep", desc=method, file=sys.stderr)
 
     def on_iteration(rec) -> None:
         if bar is not None:
-            bar.update(1)
+            bar.update(1 if method == "cem" else rec.evaluations - bar.n)
             bar.set_postfix(best=f"{rec.best_fitness:.2f}", restart=rec.restart)
 
     def on_polish(best: float, used: int) -> None:
@@ -517,11 +635,11 @@ def _cmd_search(args: argparse.Namespace) -> int:
     result = run_search(vae, cfg, mc, on_iteration, on_polish, sources)
     if bar is not None:
         bar.close()
-    _write_search(out, args, result, vae)
+    _write_search(out, args, result)
     return 0
 
 
-def _write_search(out: Path, args: argparse.Namespace, result, vae) -> None:
+def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     import json
     import os
 
@@ -555,7 +673,7 @@ def _write_search(out: Path, args: argparse.Namespace, result, vae) -> None:
 
     atomic(
         prog_path,
-        f"# found by: leaps-mj search --goal {goal_arg} --seed {cfg.seed} "
+        f"# found by: leaps-mj {args.command} --goal {goal_arg} --seed {cfg.seed} "
         f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
     )
     plots.cem_curve(doc["iterations"], out / "cem.png", f"CEM, goal {goal_arg}, seed {cfg.seed}")
@@ -610,6 +728,11 @@ COMMANDS: dict[str, Command] = {
         "find a program: CEM in latent space from the meta-controller",
         _add_search,
         _cmd_search,
+    ),
+    "baseline": (
+        "run a baseline under the search's budget and yardstick",
+        _add_baseline,
+        _cmd_baseline,
     ),
 }
 

@@ -20,29 +20,43 @@ class CEMConfig:
 
     population: int = 64
     """Candidates per iteration (the current mean is scored too, as one more)."""
+    screen_per_corner: int = 16
+    """Every candidate is first scored on this many training starts per corner (a prefix of
+    them); only the best ``promote`` share is scored on all of them and can become an elite or
+    the best. 0 scores every candidate on all starts."""
+    promote: float = 0.25
+    """Share of the population scored on every training start after the screening."""
     elite_frac: float = 0.125
     """Share of the population whose mean becomes the next mean."""
-    sigma: float = 0.5
-    """Standard deviation of the Gaussian around the mean (fixed: adapting it from the elites
-    collapsed early on this latent space)."""
+    sigma: float = 1.0
+    """Standard deviation of the Gaussian around the mean, fixed (adapting it from the elites
+    collapsed early on this latent space). Held-out success of single-corner searches, two
+    seeds each: 0.5 -> 78.0/83.2%, 0.7 -> 86.4/75.6%, 1.0 -> 86.4/85.2%."""
     iterations: int = 40
     """Iterations in all, restarts included."""
+    evaluations: int | None = None
+    """Also stop once this many program episodes have run (None: the iterations decide); how
+    methods are compared at equal budget."""
     patience: int = 6
     """Iterations without a better best before a restart (or the end, when none is left)."""
     restarts: int = 3
     """Restarts from the best latent so far, with the initial sigma."""
-    polish_evals: int = 4000
+    polish_evals: int = 0
     """Program episodes for tuning the best program's parameters with its structure fixed
-    (CMA-ES on the parameters as fractions of their ranges); 0 turns the polish off."""
+    (CMA-ES on the parameters as fractions of their ranges); 0 (default) turns the polish off:
+    it raised training fitness every time and held-out success about as often as it lowered it."""
     polish_sigma: float = 0.1
     """CMA-ES initial step, as a fraction of each parameter's range."""
 
     def __post_init__(self) -> None:
         checks = {
             "population": self.population >= 2,
+            "screen_per_corner": self.screen_per_corner >= 0,
+            "promote": 0.0 < self.promote <= 1.0,
             "elite_frac": 0.0 < self.elite_frac <= 1.0,
             "sigma": math.isfinite(self.sigma) and self.sigma > 0.0,
             "iterations": self.iterations >= 1,
+            "evaluations": self.evaluations is None or self.evaluations >= 1,
             "patience": self.patience >= 1,
             "restarts": self.restarts >= 0,
             "polish_evals": self.polish_evals >= 0,
@@ -113,17 +127,30 @@ def cem(
     best: Found | None = None
     result = CEMResult(best=None)  # type: ignore[arg-type]
     restart, stale = 0, 0
+    n_screen = None
+    if cfg.screen_per_corner:
+        corners = max(1, len(pool.pairs) // pool.cfg.per_corner)
+        if cfg.screen_per_corner * corners < len(pool.pairs):
+            n_screen = cfg.screen_per_corner * corners
+    n_promote = max(cfg.elites, math.ceil(cfg.promote * (cfg.population + 1)))
     for it in range(cfg.iterations):
         # sample: the mean itself first, then the population around it
         eps = rng.standard_normal((cfg.population, mean.size))
         z = np.vstack([mean[None], mean[None] + cfg.sigma * eps])  # (P + 1, D)
-        # decode and evaluate
+        # decode and evaluate: screen on a prefix of the starts, then promote the best to all
         programs = [canonical(p) for p in decode(z.astype(np.float32))]
-        scores = pool.score(programs)
-        fitness = np.array([s.fitness for s in scores])
+        scores = pool.score(programs) if n_screen is None else pool.score(programs, n_screen)
+        if n_screen is not None:
+            screened = np.array([s.fitness for s in scores])
+            promoted = np.argsort(-screened, kind="stable")[:n_promote]
+            full = pool.score([programs[i] for i in promoted])
+            scores = [None] * len(programs)
+            for i, s in zip(promoted, full, strict=True):
+                scores[i] = s
+        fitness = np.array([-np.inf if s is None else s.fitness for s in scores])
         # select (stable: ties keep the earlier candidate, so runs repeat exactly)
         order = np.argsort(-fitness, kind="stable")
-        elite = order[: cfg.elites]
+        elite = order[: min(cfg.elites, int(np.isfinite(fitness).sum()))]
         top = int(order[0])
         if best is None or fitness[top] > best.score.fitness + 1e-9:
             best = Found(programs[top], z[top].copy(), scores[top])
@@ -145,6 +172,8 @@ def cem(
         result.iterations.append(rec)
         if on_iteration is not None:
             on_iteration(rec)
+        if cfg.evaluations is not None and pool.evaluations >= cfg.evaluations:
+            break
         if stale >= cfg.patience:
             if restart >= cfg.restarts:
                 break

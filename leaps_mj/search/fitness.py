@@ -32,7 +32,7 @@ class FitnessConfig:
     """What a search optimises: the mean over a fixed set of training starts (common random
     numbers: every candidate meets the same starts)."""
 
-    per_corner: int = 16
+    per_corner: int = 64
     """Training starts per goal corner searched."""
     blocked_share: float = 0.5
     """Share of each corner's training starts whose straight path the obstacle blocks. The
@@ -72,25 +72,37 @@ def training_starts(
     """(goal, start) pairs: ``per_corner`` per goal, ``blocked_share`` of them blocked.
 
     Each corner draws from its own stream, rejecting starts of the kind already filled, so a
-    corner's starts do not depend on which other corners are searched.
+    corner's starts do not depend on which other corners are searched. The list interleaves the
+    corners, and within a corner blocked and clear starts in proportion, so every prefix of it
+    (what a screening scores) is balanced too.
     """
-    pairs: list[Pair] = []
+    per_goal: list[list[Pair]] = []
     for goal in goals:
         c = layout.goals.index(tuple(goal))
         rng = np.random.default_rng([cfg.seed, c, TRAIN_STREAM])
         want_blocked = round(cfg.per_corner * cfg.blocked_share)
+        kinds: dict[bool, list[Pair]] = {True: [], False: []}
         want = {True: want_blocked, False: cfg.per_corner - want_blocked}
         for _ in range(1000 * cfg.per_corner):
-            if not any(want.values()):
+            if all(len(kinds[k]) == want[k] for k in kinds):
                 break
             start = sample_start(rng, tuple(goal), layout)
             kind = is_blocked(start, tuple(goal), layout)
-            if want[kind]:
-                want[kind] -= 1
-                pairs.append((tuple(goal), start))
+            if len(kinds[kind]) < want[kind]:
+                kinds[kind].append((tuple(goal), start))
         else:
             raise RuntimeError(f"could not draw {cfg.per_corner} training starts for {goal}")
-    return pairs
+        # Interleave blocked and clear so that every prefix keeps the share.
+        order = sorted(
+            [
+                ((i + 0.5) / max(want[k], 1), not k, p)
+                for k in kinds
+                for i, p in enumerate(kinds[k])
+            ],
+            key=lambda t: (t[0], t[1]),
+        )
+        per_goal.append([p for *_, p in order])
+    return [per_goal[g][i] for i in range(cfg.per_corner) for g in range(len(goals))]
 
 
 def canonical(program: Program) -> Program:
@@ -118,34 +130,35 @@ def _init_worker(pairs: list[Pair], mode: str) -> None:
     _WORKER.update(env=ArenaEnv(obs_mode="vector"), pairs=pairs, mode=mode)
 
 
-def _run(program: Program) -> tuple[float, float]:
-    """Mean return and success rate of ``program`` over the worker's training starts."""
+def _run(job: tuple[Program, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Returns and successes of a program on the worker's training starts lo:hi."""
     from leaps_mj.sim.rollout import rollout
 
+    program, lo, hi = job
     env, pairs, mode = _WORKER["env"], _WORKER["pairs"], _WORKER["mode"]
-    total, wins = 0.0, 0
-    for goal, start in pairs:
+    rets, wins = np.empty(hi - lo), np.empty(hi - lo, bool)
+    for i, (goal, start) in enumerate(pairs[lo:hi]):
         t = rollout(program, env, goal=goal, start=start, mode=mode)
-        total += t.episode_return
-        wins += t.success
-    return total / len(pairs), wins / len(pairs)
+        rets[i], wins[i] = t.episode_return, t.success
+    return rets, wins
 
 
 class FitnessPool:
     """Scores programs on fixed training starts: cached by text, run in a pool of processes.
 
-    Results come back in the order asked, so 1 or N workers give the same scores.
+    A program may be scored on a prefix of the starts first (a screening) and on more of them
+    later; what it has run is kept, so no episode runs twice. Results come back in the order
+    asked, so 1 or N workers give the same scores.
 
     Attributes:
         evaluations: Program episodes run (one program from one start); cache hits cost none.
-        distinct: Distinct programs scored.
     """
 
     def __init__(self, pairs: list[Pair], cfg: FitnessConfig, workers: int = 0):
         self.pairs = list(pairs)
         self.cfg = cfg
         self.workers = max(1, workers or (os.cpu_count() or 1))
-        self.cache: dict[str, ProgramScore] = {}
+        self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # text -> per-start results
         self.evaluations = 0
         self._pool = None
         if self.workers > 1:
@@ -162,27 +175,38 @@ class FitnessPool:
 
     @property
     def distinct(self) -> int:
-        return len(self.cache)
+        """Distinct programs scored."""
+        return len(self.runs)
 
-    def score(self, programs: Sequence[Program]) -> list[ProgramScore]:
-        """Scores of ``programs`` (canonical ones: see :func:`canonical`), in their order."""
+    def score(self, programs: Sequence[Program], n: int | None = None) -> list[ProgramScore]:
+        """Scores of ``programs`` (canonical ones: see :func:`canonical`) on the first ``n``
+        training starts (None: all), in their order."""
+        n = len(self.pairs) if n is None else min(n, len(self.pairs))
         texts = [to_text(p) for p in programs]
-        todo: dict[str, Program] = {}
+        jobs: dict[str, tuple[Program, int, int]] = {}
         for t, p in zip(texts, programs, strict=True):
-            if t not in self.cache and t not in todo:
-                todo[t] = p
-        if todo:
-            progs = list(todo.values())
+            have = len(self.runs[t][0]) if t in self.runs else 0
+            if have < n and t not in jobs:
+                jobs[t] = (p, have, n)
+        if jobs:
+            todo = list(jobs.values())
             if self._pool is None:
-                raw = [_run(p) for p in progs]
+                raw = [_run(j) for j in todo]
             else:
-                chunk = max(1, math.ceil(len(progs) / (4 * self.workers)))
-                raw = list(self._pool.map(_run, progs, chunksize=chunk))
-            for t, (ret, succ) in zip(todo, raw, strict=True):
-                fit = ret + self.cfg.success_bonus * succ
-                self.cache[t] = ProgramScore(fitness=fit, mean_return=ret, success_rate=succ)
-            self.evaluations += len(progs) * len(self.pairs)
-        return [self.cache[t] for t in texts]
+                chunk = max(1, math.ceil(len(todo) / (4 * self.workers)))
+                raw = list(self._pool.map(_run, todo, chunksize=chunk))
+            for (t, (_, lo, hi)), (rets, wins) in zip(jobs.items(), raw, strict=True):
+                old = self.runs.get(t, (np.empty(0), np.empty(0, bool)))
+                self.runs[t] = (np.concatenate([old[0], rets]), np.concatenate([old[1], wins]))
+                self.evaluations += hi - lo
+        return [self._summary(t, n) for t in texts]
+
+    def _summary(self, text: str, n: int) -> ProgramScore:
+        rets, wins = self.runs[text]
+        ret, succ = float(rets[:n].mean()), float(wins[:n].mean())
+        return ProgramScore(
+            fitness=ret + self.cfg.success_bonus * succ, mean_return=ret, success_rate=succ
+        )
 
     def close(self) -> None:
         if self._pool is not None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -13,12 +13,20 @@ import numpy as np
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.printer import to_line, to_text
 from leaps_mj.dsl.simplify import simplify
+from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
 from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish, prior_mean
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_starts
 from leaps_mj.sim.arena import load_arena
 
 RESULT_SCHEMA = 1
+SCHEMA_VERSION_NEURAL = 1  # result.json of the ppo-neural baseline
+METHODS = ("cem", "random", "hill-climb")
+"""``cem``: latent CEM (from the meta-controller, or the prior); ``random``: the best of prior
+samples (LEAPS's "rand"); ``hill-climb``: program-space hill climbing (Carvalho et al. 2024)."""
+DEFAULT_BUDGET = 50_000
+"""Program episodes per searched corner for every method (CEM stops at its iterations or here):
+~50 s for one corner on 2 cores, ~3.5 minutes for all four."""
 HELDOUT_OFFSET = 1_000_000
 """Held-out starts use seed + HELDOUT_OFFSET in the ``eval`` yardstick's (seed, corner) streams,
 apart from the training starts' (seed, corner, TRAIN_STREAM) streams."""
@@ -34,6 +42,10 @@ class SearchConfig:
     """Seeds training starts, CEM and polish."""
     cem: CEMConfig = field(default_factory=CEMConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
+    method: str = "cem"
+    """One of METHODS; every method meets the same training starts, budget and yardstick."""
+    budget: int | None = None
+    """Program episodes for the method (polish excluded); None: DEFAULT_BUDGET per corner."""
     heldout_per_corner: int = 250
     """Held-out starts per corner for the judgement (0: skip it)."""
     workers: int = 0
@@ -42,10 +54,18 @@ class SearchConfig:
     def __post_init__(self) -> None:
         if not self.goals:
             raise ValueError("a search needs at least one goal corner")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.budget is not None and self.budget < 1:
+            raise ValueError(f"budget must be >= 1 program episode, got {self.budget}")
         if self.heldout_per_corner < 0:
             raise ValueError(f"heldout_per_corner must be >= 0, got {self.heldout_per_corner}")
         if self.workers < 0:
             raise ValueError(f"workers must be >= 0, got {self.workers}")
+
+    @property
+    def episode_budget(self) -> int:
+        return self.budget or DEFAULT_BUDGET * len(self.goals)
 
     @property
     def heldout_seed(self) -> int:
@@ -126,7 +146,7 @@ def run_search(
     # The pool forks before this process does any torch work of its own.
     with FitnessPool(pairs, cfg.fitness, cfg.workers) as pool:
         torch.set_num_threads(1)
-        if meta_controller is not None:
+        if meta_controller is not None and cfg.method == "cem":
             from leaps_mj.sim.observation import ObservationBuilder
 
             obs = ObservationBuilder(layout)
@@ -137,7 +157,18 @@ def run_search(
             init = prior_mean(vae.config.latent_dim)
             init_name = "prior"
         rng = np.random.default_rng([cfg.seed, 2])
-        result = cem(vae.decode, pool, init, cfg.cem, rng, on_iteration)
+        budget = cfg.episode_budget
+        if cfg.method == "cem":
+            ccfg = replace(cfg.cem, evaluations=budget)
+            result = cem(vae.decode, pool, init, ccfg, rng, on_iteration)
+        elif cfg.method == "random":
+            init_name = "prior samples"
+            result = random_search(
+                vae.decode, pool, budget, vae.config.latent_dim, rng, on_iteration=on_iteration
+            )
+        else:
+            init_name = "grammar samples"
+            result = hill_climb(pool, HillClimbConfig(evaluations=budget), rng, None, on_iteration)
         final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
         evaluations, distinct = pool.evaluations, pool.distinct
     out = SearchResult(
@@ -183,6 +214,7 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
         "seed": r.config.seed,
         "heldout_seed": r.config.heldout_seed,
         "config": r.config.to_dict(),
+        "method": r.config.method,
         "init": r.init,
         "sources": r.sources,
         "best": program_json(

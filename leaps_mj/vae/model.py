@@ -314,13 +314,20 @@ class ProgramVAE(nn.Module):
         temperature: float = 1.0,
         rng: np.random.Generator | None = None,
         batch_size: int = 4096,
+        max_tokens: int | None = None,
     ) -> list[Program]:
         """Programs from latents (B, D). With the mask (default) every decode is valid and is read
-        by the strict parser; without it the lenient parser reads it (never fails)."""
+        by the strict parser; without it the lenient parser reads it (never fails).
+        ``max_tokens`` shortens the length budget the mask keeps (None: the model's)."""
         out: list[Program] = []
         for i in range(0, len(z), batch_size):
             dec = self.decode_tokens(
-                z[i : i + batch_size], mask=mask, greedy=greedy, temperature=temperature, rng=rng
+                z[i : i + batch_size],
+                mask=mask,
+                greedy=greedy,
+                temperature=temperature,
+                rng=rng,
+                max_tokens=max_tokens,
             )
             out.extend(to_programs(dec, strict=mask))
         return out

@@ -51,7 +51,9 @@ def decode_two(z: np.ndarray) -> list[Program]:
 
 def test_cem_finds_the_optimum_of_a_synthetic_fitness():
     pool = SyntheticPool({Tok.MOVE: 0.3, Tok.TURN: -0.6})
-    cfg = CEMConfig(population=32, iterations=30, sigma=0.3, patience=30, polish_evals=0)
+    cfg = CEMConfig(
+        population=32, iterations=30, sigma=0.3, patience=30, polish_evals=0, screen_per_corner=0
+    )
     res = cem(decode_two, pool, np.zeros(2), cfg, np.random.default_rng(0))
     move, turn = res.best.program.body
     assert move.param == pytest.approx(0.3, abs=0.01)
@@ -63,7 +65,9 @@ def test_cem_finds_the_optimum_of_a_synthetic_fitness():
 
 
 def test_cem_repeats_under_a_seed_and_restarts_when_stuck():
-    cfg = CEMConfig(population=8, iterations=12, sigma=0.5, patience=2, restarts=2, polish_evals=0)
+    cfg = CEMConfig(
+        population=8, iterations=12, patience=2, restarts=2, polish_evals=0, screen_per_corner=0
+    )
     runs = [
         cem(
             decode_two,
@@ -106,8 +110,10 @@ def test_training_starts_are_stratified_and_fixed_by_the_seed():
     for g in goals:
         mine = [s for goal, s in pairs if goal == g]
         assert sum(is_blocked(s, g, LAYOUT) for s in mine) == 5
+        # every prefix keeps the share (a screening scores a prefix)
+        assert sum(is_blocked(s, g, LAYOUT) for s in mine[:4]) == 2
     # a corner's starts do not depend on the other corners searched, nor meet the yardstick's
-    assert training_starts(LAYOUT, goals[1:], cfg) == pairs[10:]
+    assert training_starts(LAYOUT, goals[1:], cfg) == pairs[1::2]
     heldout = {s for _, s in corner_starts(LAYOUT, EvalConfig(per_corner=50, seed=3))}
     assert not heldout & {s for _, s in pairs}
 

@@ -98,3 +98,76 @@ def test_search_refuses_bad_input_with_one_line(tmp_path, capsys, args, message)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("name", ["random", "hill-climb", "cem-prior"])
+def test_each_baseline_runs_on_a_tiny_budget_and_is_judged_alike(tmp_path, capsys, name):
+    out = tmp_path / name
+    args = [
+        "baseline",
+        name,
+        "--goal",
+        "0,1",
+        "--out",
+        str(out),
+        "--budget",
+        "300",
+        "--train-per-corner",
+        "4",
+        "--heldout-per-corner",
+        "10",
+        "--no-video",
+        "--no-progress",
+    ]
+    if name == "cem-prior":
+        args += ["--iterations", "2", "--population", "8"]
+    assert main(args) == 0
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["method"] == ("cem" if name == "cem-prior" else name)
+    assert doc["sources"]["meta_controller"] is None
+    # the budget holds up to one batch past it
+    assert 0 < doc["evaluations"] <= 300 + 256 * 4
+    capsys.readouterr()
+    assert main([*doc["eval_command"].split()[1:], "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]
+
+
+def test_neural_baseline_trains_saves_and_is_judged_on_the_same_starts(tmp_path):
+    out = tmp_path / "nn"
+    args = [
+        "baseline",
+        "ppo-neural",
+        "--goal",
+        "all",
+        "--out",
+        str(out),
+        "--env-steps",
+        "512",
+        "--heldout-per-corner",
+        "5",
+        "--no-progress",
+    ]
+    assert main(args) == 0
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["env_steps"] == 512 and (out / "policy.zip").is_file()
+    assert doc["heldout"]["overall"]["episodes"] == 20
+    again = tmp_path / "again"
+    assert (
+        main(
+            [
+                "baseline",
+                "ppo-neural",
+                "--goal",
+                "all",
+                "--out",
+                str(again),
+                "--policy",
+                str(out / "policy.zip"),
+                "--heldout-per-corner",
+                "5",
+            ]
+        )
+        == 0
+    )
+    doc2 = json.loads((again / "result.json").read_text())
+    assert doc2["heldout"]["overall"] == doc["heldout"]["overall"]

@@ -131,29 +131,30 @@ def corner_starts(layout: Layout, cfg: EvalConfig) -> list[tuple[tuple[float, fl
     return pairs
 
 
+def score_episode(t, goal, start, layout: Layout) -> EpisodeScore:
+    """The yardstick's record of one episode (a Trajectory from ``start`` towards ``goal``)."""
+    return EpisodeScore(
+        goal=tuple(goal),
+        start=tuple(start),
+        episode_return=t.episode_return,
+        success=t.success,
+        crashed=t.crashed,
+        steps=t.steps,
+        return_bound=return_bound(start, goal),
+        path_length=t.path_length,
+        shortest_path=shortest_path(start, goal, layout),
+        blocked=is_blocked(start, goal, layout),
+    )
+
+
 def _score(program: Program, pairs, mode: str) -> list[EpisodeScore]:
     from leaps_mj.sim.env import ArenaEnv
 
     env = ArenaEnv(obs_mode="vector")
-    layout = env.layout
-    out = []
-    for goal, start in pairs:
-        t = rollout(program, env, goal=goal, start=start, mode=mode)
-        out.append(
-            EpisodeScore(
-                goal=tuple(goal),
-                start=tuple(start),
-                episode_return=t.episode_return,
-                success=t.success,
-                crashed=t.crashed,
-                steps=t.steps,
-                return_bound=return_bound(start, goal),
-                path_length=t.path_length,
-                shortest_path=shortest_path(start, goal, layout),
-                blocked=is_blocked(start, goal, layout),
-            )
-        )
-    return out
+    return [
+        score_episode(rollout(program, env, goal=g, start=s, mode=mode), g, s, env.layout)
+        for g, s in pairs
+    ]
 
 
 def summarize(scores: list[EpisodeScore]) -> Summary:

@@ -130,17 +130,19 @@ def _init_worker(pairs: list[Pair], mode: str) -> None:
     _WORKER.update(env=ArenaEnv(obs_mode="vector"), pairs=pairs, mode=mode)
 
 
-def _run(job: tuple[Program, int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Returns and successes of a program on the worker's training starts lo:hi."""
+def _run(job: tuple[Program, int, int]) -> tuple[np.ndarray, np.ndarray, int]:
+    """Returns and successes of a program on the worker's training starts lo:hi, and the
+    primitives it ran."""
     from leaps_mj.sim.rollout import rollout
 
     program, lo, hi = job
     env, pairs, mode = _WORKER["env"], _WORKER["pairs"], _WORKER["mode"]
-    rets, wins = np.empty(hi - lo), np.empty(hi - lo, bool)
+    rets, wins, steps = np.empty(hi - lo), np.empty(hi - lo, bool), 0
     for i, (goal, start) in enumerate(pairs[lo:hi]):
         t = rollout(program, env, goal=goal, start=start, mode=mode)
         rets[i], wins[i] = t.episode_return, t.success
-    return rets, wins
+        steps += t.steps
+    return rets, wins, steps
 
 
 class FitnessPool:
@@ -152,6 +154,7 @@ class FitnessPool:
 
     Attributes:
         evaluations: Program episodes run (one program from one start); cache hits cost none.
+        primitives: Arena primitives those episodes ran (a DRL agent's budget is counted so).
     """
 
     def __init__(self, pairs: list[Pair], cfg: FitnessConfig, workers: int = 0):
@@ -160,6 +163,7 @@ class FitnessPool:
         self.workers = max(1, workers or (os.cpu_count() or 1))
         self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # text -> per-start results
         self.evaluations = 0
+        self.primitives = 0
         self._pool = None
         if self.workers > 1:
             # fork: workers inherit the loaded modules; made before any torch work in the caller.
@@ -195,10 +199,11 @@ class FitnessPool:
             else:
                 chunk = max(1, math.ceil(len(todo) / (4 * self.workers)))
                 raw = list(self._pool.map(_run, todo, chunksize=chunk))
-            for (t, (_, lo, hi)), (rets, wins) in zip(jobs.items(), raw, strict=True):
+            for (t, (_, lo, hi)), (rets, wins, steps) in zip(jobs.items(), raw, strict=True):
                 old = self.runs.get(t, (np.empty(0), np.empty(0, bool)))
                 self.runs[t] = (np.concatenate([old[0], rets]), np.concatenate([old[1], wins]))
                 self.evaluations += hi - lo
+                self.primitives += steps
         return [self._summary(t, n) for t in texts]
 
     def _summary(self, text: str, n: int) -> ProgramScore:

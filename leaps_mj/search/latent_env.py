@@ -98,6 +98,7 @@ class LatentProgramEnv(gym.Env):
             "crashed": t.crashed,
             "tokens": tokens,
             "steps_in_control": t.steps_in_control,
+            "primitives": t.steps,
             "start": t.start,
             "final": t.final,
             "goal": t.goal,

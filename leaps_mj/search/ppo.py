@@ -112,6 +112,7 @@ def _callback(run_dir: Path, cfg: PPOConfig, card: dict, progress: bool):
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
+                card["env_primitives"] = card.get("env_primitives", 0) + int(info["primitives"])
                 self.returns.append(float(info["return"]))
                 self.successes.append(float(info["success"]))
             if self.bar is not None:
@@ -204,6 +205,7 @@ def train_ppo(
             "config": cfg.to_dict(),
             "vae": {**fingerprint(vae), "path": vae_path},
             "timesteps_done": 0,
+            "env_primitives": 0,  # arena primitives run in training: the budget it used
             "seconds": 0.0,
             "curve": [],
         }
@@ -287,3 +289,30 @@ def load_meta_controller(path: str | Path | None, vae) -> MetaController:
     check_fingerprint(card.get("vae", {}), vae, str(path))
     model = PPO.load(zip_path, device="cpu")
     return MetaController(model, card, str(path))
+
+
+def heldout_report(mc: MetaController, vae, cfg):
+    """The ``eval`` yardstick for the meta-controller alone: for each start, the program it
+    decodes for that start's observation runs from it (no search)."""
+    from leaps_mj.dsl.printer import to_text
+    from leaps_mj.search.evaluate import EvalReport, corner_starts, score_episode
+    from leaps_mj.search.fitness import canonical
+    from leaps_mj.sim.env import ArenaEnv
+    from leaps_mj.sim.observation import ObservationBuilder
+    from leaps_mj.sim.rollout import rollout
+
+    env = ArenaEnv(obs_mode="vector")
+    pairs = corner_starts(env.layout, cfg)
+    obs = ObservationBuilder(env.layout)
+    z = mc.latents(np.stack([obs.vector(s, g) for g, s in pairs]))
+    programs = [canonical(p) for p in vae.decode(z.astype(np.float32))]
+    scores = [
+        score_episode(rollout(p, env, goal=g, start=s, mode=cfg.mode), g, s, env.layout)
+        for p, (g, s) in zip(programs, pairs, strict=True)
+    ]
+    lengths = [len(p) for p in programs]
+    report = EvalReport("<meta-controller: one program per start>", cfg, scores)
+    return report, {
+        "mean_tokens": float(np.mean(lengths)),
+        "distinct_programs": len({to_text(p) for p in programs}),
+    }

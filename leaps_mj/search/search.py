@@ -92,6 +92,7 @@ class SearchResult:
     final: Found  # after the polish (the CEM best when it was off or found nothing better)
     evaluations: int
     distinct: int
+    primitives: int
     seconds: float
     heldout: EvalReport | None = None
     heldout_before_polish: EvalReport | None = None
@@ -170,7 +171,7 @@ def run_search(
             init_name = "grammar samples"
             result = hill_climb(pool, HillClimbConfig(evaluations=budget), rng, None, on_iteration)
         final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
-        evaluations, distinct = pool.evaluations, pool.distinct
+        evaluations, distinct, primitives = pool.evaluations, pool.distinct, pool.primitives
     out = SearchResult(
         config=cfg,
         init=init_name,
@@ -179,6 +180,7 @@ def run_search(
         final=final,
         evaluations=evaluations,
         distinct=distinct,
+        primitives=primitives,
         seconds=time.perf_counter() - t0,
         sources=sources or {},
     )
@@ -225,6 +227,7 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
         "iterations": [asdict(i) for i in r.cem.iterations],
         "evaluations": r.evaluations,
         "distinct_programs": r.distinct,
+        "primitives": r.primitives,
         "seconds": r.seconds,
         "cem_seconds": r.cem.seconds,
         "training_starts": [{"goal": list(g), "start": list(s)} for g, s in r.pairs],

@@ -752,6 +752,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ParseError, UsageError) as e:  # ParseError reads FILE:LINE:COL: message
         print(str(e), file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's status for SIGINT
+        print(f"leaps-mj {args.command}: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # e.g. `leaps-mj run ... | head`: the reader left, not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Sets up .venv if needed, then runs the main job: check a program, run it on the MuJoCo arena
-# with explanations, render it to video, log it for Rerun, and evaluate it on every goal corner.
+# with explanations, render it to video, log it for Rerun, evaluate it on every goal corner, then
+# search a program for one corner and judge it on held-out starts.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup.sh
@@ -17,4 +18,9 @@ echo
 echo "== leaps-mj eval $prog --mode cyclic --per-corner 50 --seed 0"
 leaps-mj eval "$prog" --mode cyclic --per-corner 50 --seed 0
 echo
-echo "outputs in $out/: run.mp4 (video), run.rrd (replay with: rerun $out/run.rrd)"
+echo "== leaps-mj search --goal 1,1 --seed 0 --out $out/search   (the shipped VAE and meta-controller)"
+rm -rf "$out/search"
+leaps-mj search --goal 1,1 --seed 0 --out "$out/search"
+echo
+echo "outputs in $out/: run.mp4 (video), run.rrd (replay with: rerun $out/run.rrd),"
+echo "  search/: best.prog, result.json, cem.png, best.mp4, best.rrd"

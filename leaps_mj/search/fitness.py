@@ -130,6 +130,14 @@ def _init_worker(pairs: list[Pair], mode: str) -> None:
     _WORKER.update(env=ArenaEnv(obs_mode="vector"), pairs=pairs, mode=mode)
 
 
+def _init_pool_worker(pairs: list[Pair], mode: str) -> None:
+    import signal
+
+    # Ctrl-C reaches the whole process group: the parent alone answers it (exit 130, one line).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(pairs, mode)
+
+
 def _run(job: tuple[Program, int, int]) -> tuple[np.ndarray, np.ndarray, int]:
     """Returns and successes of a program on the worker's training starts lo:hi, and the
     primitives it ran."""
@@ -171,7 +179,7 @@ class FitnessPool:
             self._pool = ProcessPoolExecutor(
                 self.workers,
                 mp_context=get_context(method),
-                initializer=_init_worker,
+                initializer=_init_pool_worker,
                 initargs=(self.pairs, cfg.mode),
             )
         else:

@@ -171,3 +171,16 @@ def test_neural_baseline_trains_saves_and_is_judged_on_the_same_starts(tmp_path)
     )
     doc2 = json.loads((again / "result.json").read_text())
     assert doc2["heldout"]["overall"] == doc["heldout"]["overall"]
+
+
+def test_ctrl_c_during_a_search_exits_130_with_one_line(tmp_path, capsys, monkeypatch):
+    import leaps_mj.search.search as search_mod
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(search_mod, "run_search", interrupted)
+    args = ["search", "--goal", "1,1", "--no-ppo", "--out", str(tmp_path / "s"), "--no-progress"]
+    assert main(args) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["leaps-mj search: interrupted"]
+    assert not (tmp_path / "s" / "result.json").exists()

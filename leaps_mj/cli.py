@@ -399,6 +399,7 @@ def _ppo_figures(vae, run_dir: Path, card: dict, episodes: int, seed: int) -> No
 
     from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
     from leaps_mj.search.ppo import load_meta_controller
+    from leaps_mj.search.search import HELDOUT_OFFSET
     from leaps_mj.viz import plots
 
     plots.training_curve(card["curve"], run_dir / "training_curve.png", "meta-controller (PPO)")
@@ -407,7 +408,7 @@ def _ppo_figures(vae, run_dir: Path, card: dict, episodes: int, seed: int) -> No
     env = LatentProgramEnv(vae, LatentEnvConfig(mode=env_cfg["mode"], bound=env_cfg["bound"]))
     finals, wins = [], []
     for i in range(episodes):
-        obs, _ = env.reset(seed=seed + HELDOUT_SEED_OFFSET + i)
+        obs, _ = env.reset(seed=seed + HELDOUT_OFFSET + i)  # starts training never drew
         _, _, _, _, info = env.step(mc.latents(obs[None])[0])
         finals.append(info["final"])
         wins.append(info["success"])
@@ -419,9 +420,6 @@ def _ppo_figures(vae, run_dir: Path, card: dict, episodes: int, seed: int) -> No
             run_dir / "final_poses.png",
             f"meta-controller, {episodes} fresh episodes: {100 * np.mean(wins):.1f}% success",
         )
-
-
-HELDOUT_SEED_OFFSET = 1_000_000
 
 
 def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None:
@@ -671,12 +669,13 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
         tmp.write_text(text)
         os.replace(tmp, path)
 
+    who = f"baseline {args.name}" if args.command == "baseline" else args.command
     atomic(
         prog_path,
-        f"# found by: leaps-mj {args.command} --goal {goal_arg} --seed {cfg.seed} "
+        f"# found by: leaps-mj {who} --goal {goal_arg} --seed {cfg.seed} "
         f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
     )
-    plots.cem_curve(doc["iterations"], out / "cem.png", f"CEM, goal {goal_arg}, seed {cfg.seed}")
+    plots.cem_curve(doc["iterations"], out / "cem.png", f"{who}, goal {goal_arg}, seed {cfg.seed}")
     if not args.no_video:
         from leaps_mj.viz.render import write_video
         from leaps_mj.viz.rerun_log import write_rrd

@@ -41,6 +41,10 @@ class FitnessConfig:
     success_bonus: float = 20.0
     """Fitness = mean return + success_bonus x success rate: the return barely separates a near
     miss from a success (the goal bonus is earned only on arrival)."""
+    token_penalty: float = 0.05
+    """Fitness lost per token of the program: a length prior (shorter at equal success is
+    better). Single-corner CEM, two seeds, held-out success: 0 -> 82.1-86.4% with 64-token
+    programs; 0.05 -> 84.6/85.6% (64 tokens); 0.15 -> 86.8/78.0% (2 and 10 tokens)."""
     mode: str = "cyclic"
     """``once`` (the reference) or ``cyclic`` program semantics."""
     seed: int = 0
@@ -51,8 +55,9 @@ class FitnessConfig:
             raise ValueError(f"per_corner must be >= 1, got {self.per_corner}")
         if not 0.0 <= self.blocked_share <= 1.0:
             raise ValueError(f"blocked_share must be in [0, 1], got {self.blocked_share}")
-        if not math.isfinite(self.success_bonus):
-            raise ValueError(f"success_bonus must be finite, got {self.success_bonus}")
+        for name in ("success_bonus", "token_penalty"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
 
@@ -170,6 +175,7 @@ class FitnessPool:
         self.cfg = cfg
         self.workers = max(1, workers or (os.cpu_count() or 1))
         self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # text -> per-start results
+        self.tokens: dict[str, int] = {}
         self.evaluations = 0
         self.primitives = 0
         self._pool = None
@@ -200,6 +206,7 @@ class FitnessPool:
             have = len(self.runs[t][0]) if t in self.runs else 0
             if have < n and t not in jobs:
                 jobs[t] = (p, have, n)
+                self.tokens[t] = len(p)
         if jobs:
             todo = list(jobs.values())
             if self._pool is None:
@@ -217,9 +224,8 @@ class FitnessPool:
     def _summary(self, text: str, n: int) -> ProgramScore:
         rets, wins = self.runs[text]
         ret, succ = float(rets[:n].mean()), float(wins[:n].mean())
-        return ProgramScore(
-            fitness=ret + self.cfg.success_bonus * succ, mean_return=ret, success_rate=succ
-        )
+        fit = ret + self.cfg.success_bonus * succ - self.cfg.token_penalty * self.tokens[text]
+        return ProgramScore(fitness=fit, mean_return=ret, success_rate=succ)
 
     def close(self) -> None:
         if self._pool is not None:

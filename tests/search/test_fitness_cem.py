@@ -139,7 +139,8 @@ def test_pool_scores_agree_with_the_yardstick_and_across_workers():
     ret = np.mean([t.episode_return for t in runs])
     succ = np.mean([t.success for t in runs])
     assert a[0].mean_return == pytest.approx(ret)
-    assert a[0].fitness == pytest.approx(ret + cfg.success_bonus * succ)
+    penalty = cfg.token_penalty * len(progs[0])
+    assert a[0].fitness == pytest.approx(ret + cfg.success_bonus * succ - penalty)
 
 
 def test_eval_reports_clear_and_blocked_starts_and_one_corner():

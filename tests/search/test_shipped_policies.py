@@ -12,7 +12,7 @@ import torch
 from leaps_mj.search.ppo import load_meta_controller, shipped_meta_controller_path
 from leaps_mj.vae import load_vae
 from leaps_mj.vae.checkpoint import CheckpointMismatch
-from leaps_mj.vae.model import ProgramVAE, VAEConfig
+from leaps_mj.vae.model import ProgramVAE
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -23,7 +23,9 @@ def test_shipped_meta_controller_matches_the_shipped_vae_and_has_its_card():
     card = mc.card
     for key in ("command", "config", "timesteps_done", "env_primitives", "seconds", "curve"):
         assert key in card, key
-    assert card["timesteps_done"] == card["config"]["timesteps"]
+    # SB3 finishes the rollout it is in: at most one rollout (n_envs x n_steps) past the target
+    cfg = card["config"]
+    assert 0 <= card["timesteps_done"] - cfg["timesteps"] < cfg["n_envs"] * cfg["n_steps"]
     for fig in card["figures"]:
         assert (ROOT / fig).is_file(), fig
     z = mc.latents(np.zeros((2, 10), np.float32))
@@ -32,8 +34,10 @@ def test_shipped_meta_controller_matches_the_shipped_vae_and_has_its_card():
 
 
 def test_shipped_meta_controller_refuses_another_vae_and_names_the_difference():
+    from dataclasses import replace
+
     torch.manual_seed(0)
-    other = ProgramVAE(VAEConfig(latent_dim=16, hidden_dim=32, embed_dim=16)).eval()
+    other = ProgramVAE(replace(load_vae().config, latent_dim=16)).eval()
     with pytest.raises(CheckpointMismatch, match="latent_dim is 64.*this VAE's is 16"):
         load_meta_controller(shipped_meta_controller_path(), other)
 

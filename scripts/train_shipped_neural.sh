@@ -24,7 +24,7 @@ card = {
     "config": doc["config"],
     "heldout": {"config": doc["heldout"]["config"], "overall": doc["heldout"]["overall"],
                 "corners": doc["heldout"]["corners"]},
-    "curve": doc["curve"],
+    "curve": doc["curve"][::10] + doc["curve"][-1:],  # every 10th rollout, and the last
     "figure": "docs/ppo_neural_curve.png",
 }
 shutil.copyfile(run / "policy.zip", "leaps_mj/weights/ppo_neural.zip")

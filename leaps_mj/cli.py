@@ -442,6 +442,9 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     p.add_argument(
         "--polish-evals", type=int, default=0 if baseline else None, help="0 turns the polish off"
     )
+    p.add_argument(
+        "--no-while", action="store_true", help="decode IF/ELSE control laws only (no WHILE)"
+    )
     p.add_argument("--train-per-corner", type=int, default=None, help="training starts (64)")
     p.add_argument("--heldout-per-corner", type=int, default=250, help="held-out starts (250)")
     p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
@@ -559,6 +562,7 @@ def _search_config(args: argparse.Namespace, method: str):
         "sigma": args.sigma,
         "restarts": args.restarts,
         "polish_evals": args.polish_evals,
+        "no_while": args.no_while or None,
     }
     try:
         cem_cfg = CEMConfig(**{k: v for k, v in cem_over.items() if v is not None})

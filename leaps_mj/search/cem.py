@@ -34,6 +34,10 @@ class CEMConfig:
     seeds each: 0.5 -> 78.0/83.2%, 0.7 -> 86.4/75.6%, 1.0 -> 86.4/85.2%."""
     iterations: int = 40
     """Iterations in all, restarts included."""
+    no_while: bool = False
+    """Decode without WHILE: candidates are IF/ELSE control laws (cyclic mode reruns them). One
+    seed each: single corner 83.2/83.8%, all corners 84.2% (a 7-token program) vs 80.2% with
+    WHILE; not enough to make it the default."""
     evaluations: int | None = None
     """Also stop once this many program episodes have run (None: the iterations decide); how
     methods are compared at equal budget."""

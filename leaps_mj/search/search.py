@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -13,6 +14,7 @@ import numpy as np
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.printer import to_line, to_text
 from leaps_mj.dsl.simplify import simplify
+from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
 from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish, prior_mean
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
@@ -158,14 +160,17 @@ def run_search(
             init = prior_mean(vae.config.latent_dim)
             init_name = "prior"
         rng = np.random.default_rng([cfg.seed, 2])
+        decode = vae.decode
+        if cfg.cem.no_while:
+            decode = functools.partial(vae.decode, forbid=(Tok.WHILE,))
         budget = cfg.episode_budget
         if cfg.method == "cem":
             ccfg = replace(cfg.cem, evaluations=budget)
-            result = cem(vae.decode, pool, init, ccfg, rng, on_iteration)
+            result = cem(decode, pool, init, ccfg, rng, on_iteration)
         elif cfg.method == "random":
             init_name = "prior samples"
             result = random_search(
-                vae.decode, pool, budget, vae.config.latent_dim, rng, on_iteration=on_iteration
+                decode, pool, budget, vae.config.latent_dim, rng, on_iteration=on_iteration
             )
         else:
             init_name = "grammar samples"
@@ -216,6 +221,7 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
         "seed": r.config.seed,
         "heldout_seed": r.config.heldout_seed,
         "config": r.config.to_dict(),
+        "episode_budget": r.config.episode_budget,
         "method": r.config.method,
         "init": r.init,
         "sources": r.sources,

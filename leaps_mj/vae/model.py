@@ -198,6 +198,7 @@ class ProgramVAE(nn.Module):
         temperature: float = 1.0,
         rng: np.random.Generator | None = None,
         max_tokens: int | None = None,
+        forbid: Sequence[int] = (),
     ) -> Decoded:
         """Decodes latents (B, D) token by token.
 
@@ -210,7 +211,11 @@ class ProgramVAE(nn.Module):
             temperature: Softmax temperature when sampling.
             rng: Generator for sampling (required when ``greedy`` is False).
             max_tokens: Shorter budget than the model's (None: the model's).
+            forbid: Statement tokens never to emit (e.g. WHILE: IF/ELSE control laws only), with
+                the mask; MOVE and TURN can not be forbidden (a block must be able to close).
         """
+        if any(int(t) in (Tok.MOVE, Tok.TURN, Tok.END, Tok.EOS) for t in forbid):
+            raise ValueError("only WHILE, IF, ELSE, NOT or conditions can be forbidden")
         if not greedy and rng is None:
             raise ValueError("sampling needs an rng (np.random.Generator)")
         dev = self.to_posterior.weight.device
@@ -236,7 +241,11 @@ class ProgramVAE(nn.Module):
             h = step.gru(h, prev, prev_unit, t)  # (b', h), b' rows still active
             logits = step.token_logits(h).cpu().numpy()  # (b', V)
             if mask:
-                logits = np.where(grammar.mask(state), logits, -np.inf)
+                allowed = grammar.mask(state)
+                if forbid:
+                    allowed = allowed.copy()
+                    allowed[:, list(forbid)] = False
+                logits = np.where(allowed, logits, -np.inf)
             if greedy:
                 tok = logits.argmax(1)
             else:
@@ -315,10 +324,12 @@ class ProgramVAE(nn.Module):
         rng: np.random.Generator | None = None,
         batch_size: int = 4096,
         max_tokens: int | None = None,
+        forbid: Sequence[int] = (),
     ) -> list[Program]:
         """Programs from latents (B, D). With the mask (default) every decode is valid and is read
         by the strict parser; without it the lenient parser reads it (never fails).
-        ``max_tokens`` shortens the length budget the mask keeps (None: the model's)."""
+        ``max_tokens`` shortens the length budget the mask keeps (None: the model's); ``forbid``
+        names tokens never emitted (see :meth:`decode_tokens`)."""
         out: list[Program] = []
         for i in range(0, len(z), batch_size):
             dec = self.decode_tokens(
@@ -328,6 +339,7 @@ class ProgramVAE(nn.Module):
                 temperature=temperature,
                 rng=rng,
                 max_tokens=max_tokens,
+                forbid=forbid,
             )
             out.extend(to_programs(dec, strict=mask))
         return out

@@ -184,3 +184,23 @@ def test_ctrl_c_during_a_search_exits_130_with_one_line(tmp_path, capsys, monkey
     assert main(args) == 130
     assert capsys.readouterr().err.strip().splitlines() == ["leaps-mj search: interrupted"]
     assert not (tmp_path / "s" / "result.json").exists()
+
+
+def test_no_while_decodes_control_laws_only(tmp_path):
+    import numpy as np
+
+    from leaps_mj.dsl.ast import While, walk
+    from leaps_mj.dsl.tokens import Tok
+    from leaps_mj.vae import load_vae
+
+    vae = load_vae()
+    z = np.random.default_rng(0).standard_normal((200, vae.config.latent_dim)).astype(np.float32)
+    plain = vae.decode(z)
+    laws = vae.decode(z, forbid=(Tok.WHILE,))
+    assert any(isinstance(s, While) for p in plain for s in walk(p.body))
+    assert not any(isinstance(s, While) for p in laws for s in walk(p.body))
+    with pytest.raises(ValueError, match="can be forbidden"):
+        vae.decode(z[:1], forbid=(Tok.MOVE,))
+    doc = _search(tmp_path / "s", "--no-ppo", "--no-while", "--no-video")
+    assert doc["config"]["cem"]["no_while"] is True
+    assert "WHILE" not in doc["best"]["text"]

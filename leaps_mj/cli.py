@@ -584,10 +584,17 @@ def _search_config(args: argparse.Namespace, method: str):
 
 
 def _check_out(out: Path) -> None:
+    """Refuses an output directory before any work starts: a result there, a file in the way,
+    or no permission to create it."""
     if (out / "result.json").exists():
         raise UsageError(f"{out}: holds a result already; choose another --out")
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: exists and is not a directory")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{out}: cannot write there ({parent} is not a writable directory)")
 
 
 def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:

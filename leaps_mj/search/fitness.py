@@ -53,6 +53,8 @@ class FitnessConfig:
     def __post_init__(self) -> None:
         if self.per_corner < 1:
             raise ValueError(f"per_corner must be >= 1, got {self.per_corner}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if not 0.0 <= self.blocked_share <= 1.0:
             raise ValueError(f"blocked_share must be in [0, 1], got {self.blocked_share}")
         for name in ("success_bonus", "token_penalty"):

@@ -37,6 +37,8 @@ class NeuralConfig:
     """Train on one corner (a fixed goal) or None: a random corner per episode."""
 
     def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise ValueError(f"NeuralConfig.seed must be >= 0, got {self.seed}")
         for name in ("env_steps", "n_envs", "n_steps", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"NeuralConfig.{name} must be >= 1, got {getattr(self, name)}")

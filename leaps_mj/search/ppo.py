@@ -47,6 +47,8 @@ class PPOConfig:
     env: LatentEnvConfig = field(default_factory=LatentEnvConfig)
 
     def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise ValueError(f"PPOConfig.seed must be >= 0, got {self.seed}")
         ints = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every")
         for name in ints:
             if getattr(self, name) < 1:

@@ -56,6 +56,8 @@ class SearchConfig:
     def __post_init__(self) -> None:
         if not self.goals:
             raise ValueError("a search needs at least one goal corner")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         if self.budget is not None and self.budget < 1:

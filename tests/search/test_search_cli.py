@@ -91,9 +91,13 @@ def test_search_from_a_trained_meta_controller(tmp_path, capsys):
         (["--goal", "north"], "--goal takes X,Y or all"),
         (["--goal", "1,1", "--population", "1"], "population"),
         (["--goal", "1,1", "--ppo", "nowhere.zip"], "nowhere.zip"),
+        (["--goal", "1,1", "--seed", "-1"], "seed must be >= 0"),
+        (["--goal", "1,1", "--budget", "0"], "budget"),
+        (["--goal", "1,1", "--sigma", "nan"], "sigma"),
     ],
 )
 def test_search_refuses_bad_input_with_one_line(tmp_path, capsys, args, message):
+    """Exit 2, one line naming what was wrong, nothing written."""
     assert main(["search", "--out", str(tmp_path / "x"), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
@@ -204,3 +208,10 @@ def test_no_while_decodes_control_laws_only(tmp_path):
     doc = _search(tmp_path / "s", "--no-ppo", "--no-while", "--no-video")
     assert doc["config"]["cem"]["no_while"] is True
     assert "WHILE" not in doc["best"]["text"]
+
+
+def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["search", "--goal", "1,1", "--out", str(blocker / "sub")]) == 2
+    assert "cannot write there" in capsys.readouterr().err

@@ -35,9 +35,8 @@ class CEMConfig:
     iterations: int = 40
     """Iterations in all, restarts included."""
     no_while: bool = False
-    """Decode without WHILE: candidates are IF/ELSE control laws (cyclic mode reruns them). One
-    seed each: single corner 83.2/83.8%, all corners 84.2% (a 7-token program) vs 80.2% with
-    WHILE; not enough to make it the default."""
+    """Decode without WHILE: candidates are IF/ELSE control laws (cyclic mode reruns them).
+    All corners, seeds 0/1: 84.2/78.7% held-out without WHILE, 80.2/83.7% with it: no gain."""
     evaluations: int | None = None
     """Also stop once this many program episodes have run (None: the iterations decide); how
     methods are compared at equal budget."""

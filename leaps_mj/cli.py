@@ -88,7 +88,7 @@ def _add_run(p: argparse.ArgumentParser) -> None:
         "--start",
         type=lambda t: _floats(t, 3, "--start"),
         metavar="X,Y,THETA",
-        help="start pose (default: drawn as SPEC.md says, 30%% near the obstacle)",
+        help="start pose (default: random, 30%% of starts near the obstacle)",
     )
     p.add_argument("--seed", type=int, default=0, help="seeds goals and starts (default 0)")
     p.add_argument("--episodes", type=int, default=1, help="episodes to run (default 1)")
@@ -487,6 +487,7 @@ def _neural_baseline(args: argparse.Namespace) -> int:
     import os
     from dataclasses import asdict, replace
 
+    from leaps_mj.atomic import write_text
     from leaps_mj.search.evaluate import EvalConfig
     from leaps_mj.search.neural import NeuralConfig, evaluate_policy, train_neural
     from leaps_mj.search.search import HELDOUT_OFFSET, SCHEMA_VERSION_NEURAL
@@ -536,9 +537,7 @@ def _neural_baseline(args: argparse.Namespace) -> int:
         "curve": curve,
         "heldout": doc,
     }
-    tmp = out / ".result.json.tmp"
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, out / "result.json")
+    write_text(out / "result.json", json.dumps(result, indent=1))
     print(
         f"ppo-neural: {cfg.env_steps if not args.policy else 'given'} primitives"
         + (f", trained in {seconds:.0f}s" if seconds else "")
@@ -650,8 +649,8 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 
 def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     import json
-    import os
 
+    from leaps_mj.atomic import write_text
     from leaps_mj.dsl.printer import to_text
     from leaps_mj.search.search import result_json
     from leaps_mj.sim.env import ArenaEnv
@@ -675,13 +674,8 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     )
     doc = result_json(result, logged, command if cfg.heldout_per_corner > 0 else None)
 
-    def atomic(path: Path, text: str) -> None:
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)
-
     who = f"baseline {args.name}" if args.command == "baseline" else args.command
-    atomic(
+    write_text(
         prog_path,
         f"# found by: leaps-mj {who} --goal {goal_arg} --seed {cfg.seed} "
         f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
@@ -693,7 +687,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
 
         write_video(logged, out / "best.mp4")
         write_rrd([logged], out / "best.rrd", env.layout)
-    atomic(out / "result.json", json.dumps(doc, indent=1))  # last: its presence means complete
+    write_text(out / "result.json", json.dumps(doc, indent=1))  # last: its presence means complete
     best = doc["best"]
     print(
         f"program ({cfg.fitness.mode} mode, {best['length']['statements']} statements, "

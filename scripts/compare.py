@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
+from leaps_mj.atomic import write_text
 from leaps_mj.cli import main as leaps_mj
 
 METHODS = ("cem-meta", "cem-prior", "random", "hill-climb")
@@ -61,9 +61,7 @@ def _meta_alone(out: Path, goal: str, seed: int, per_corner: int) -> dict:
         "seconds": mc.card.get("seconds"),
     }
     out.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(".result.json.tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, path)
+    write_text(path, json.dumps(result, indent=1))
     return result
 
 
@@ -138,17 +136,10 @@ def main() -> int:
     p.add_argument("--train-neural", action="store_true", help="train the PPO policy here")
     args = p.parse_args()
     out = Path(args.out)
-    common = [
-        "--goal",
-        args.goal,
-        "--seed",
-        str(args.seed),
-        "--heldout-per-corner",
-        str(args.heldout_per_corner),
-        "--no-progress",
-    ]
-    if args.budget:
-        common += ["--budget", str(args.budget)]
+    # What every method shares; the neural policy's budget is primitives, not program episodes.
+    judged = ["--goal", args.goal, "--seed", str(args.seed)]
+    judged += ["--heldout-per-corner", str(args.heldout_per_corner), "--no-progress"]
+    common = judged + (["--budget", str(args.budget)] if args.budget else [])
     docs = {}
     for m in METHODS:
         d = out / m
@@ -157,19 +148,7 @@ def main() -> int:
         else:
             argv = ["baseline", m, "--out", str(d), *common, "--no-video"]
         docs[m] = _run(d, argv)
-    neural = [
-        "baseline",
-        "ppo-neural",
-        "--out",
-        str(out / "ppo-neural"),
-        "--goal",
-        args.goal,
-        "--seed",
-        str(args.seed),
-        "--heldout-per-corner",
-        str(args.heldout_per_corner),
-        "--no-progress",
-    ]
+    neural = ["baseline", "ppo-neural", "--out", str(out / "ppo-neural"), *judged]
     if not args.train_neural:
         from leaps_mj.search.neural import shipped_neural_path
 
@@ -186,8 +165,8 @@ def main() -> int:
     rows = [_row(name, doc, mc_prims) for name, doc in docs.items()]
     lines = table(rows)
     print("\n".join(lines))
-    (out / "compare.md").write_text("\n".join(lines) + "\n")
-    (out / "compare.json").write_text(json.dumps(rows, indent=1))
+    write_text(out / "compare.md", "\n".join(lines) + "\n")
+    write_text(out / "compare.json", json.dumps(rows, indent=1))
     return 0
 
 

@@ -15,13 +15,13 @@ The same config (seed included) gives the same bytes.
 from __future__ import annotations
 
 import json
-import os
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from leaps_mj.atomic import write_text
 from leaps_mj.dsl.ast import Program, depth
 from leaps_mj.dsl.parser import ParseError, parse
 from leaps_mj.dsl.printer import to_line
@@ -137,7 +137,7 @@ def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False
     programs, duplicates = sample_unique(config, rng, progress)
     parts = split(programs, config)
     for name, part in parts.items():
-        _write_atomic(out / f"{name}.txt", "".join(to_line(p) + "\n" for p in part))
+        write_text(out / f"{name}.txt", "".join(to_line(p) + "\n" for p in part))
     stats = {
         "schema_version": SCHEMA_VERSION,
         "duplicates_dropped": duplicates,
@@ -152,8 +152,8 @@ def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False
         "files": {name: f"{name}.txt" for name in SPLITS},
         "config": asdict(config),
     }
-    _write_atomic(out / "stats.json", json.dumps(stats, indent=2) + "\n")
-    _write_atomic(out / "config.json", json.dumps(meta, indent=2) + "\n")
+    write_text(out / "stats.json", json.dumps(stats, indent=2) + "\n")
+    write_text(out / "config.json", json.dumps(meta, indent=2) + "\n")
     return stats
 
 
@@ -175,13 +175,6 @@ def read_split(data_dir: str | Path, split_name: str) -> list[Program]:
             except ParseError as e:
                 raise ValueError(f"{path}:{i}:{e.col}: {e.message}") from e
     return programs
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", encoding="utf-8", newline="\n") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def _progress(total: int, enabled: bool):

@@ -38,13 +38,6 @@ class HillClimbConfig:
             raise ValueError(f"screen_per_corner must be >= 0, got {self.screen_per_corner}")
 
 
-def _screen_size(pool: FitnessPool, per_corner: int) -> int | None:
-    if not per_corner:
-        return None
-    n = per_corner * max(1, len(pool.pairs) // pool.cfg.per_corner)
-    return n if n < len(pool.pairs) else None
-
-
 def hill_climb(
     pool: FitnessPool,
     cfg: HillClimbConfig,
@@ -58,7 +51,7 @@ def hill_climb(
     """
     t0 = time.perf_counter()
     mut = Mutator(cfg.mutation)
-    n_screen = _screen_size(pool, cfg.screen_per_corner)
+    n_screen = pool.screen_size(cfg.screen_per_corner)
     budget_end = pool.evaluations + cfg.evaluations
     current = canonical(start if start is not None else mut.random_program(rng))
     cur_score = pool.score([current])[0]
@@ -120,7 +113,7 @@ def random_search(
     have run: each batch is screened on a prefix of the starts, its best quarter scored on all."""
     t0 = time.perf_counter()
     result = CEMResult(best=None)  # type: ignore[arg-type]
-    n_screen = _screen_size(pool, screen_per_corner)
+    n_screen = pool.screen_size(screen_per_corner)
     best: Found | None = None
     end, it = pool.evaluations + budget, 0
     while pool.evaluations < end:

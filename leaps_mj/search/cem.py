@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,11 +130,7 @@ def cem(
     best: Found | None = None
     result = CEMResult(best=None)  # type: ignore[arg-type]
     restart, stale = 0, 0
-    n_screen = None
-    if cfg.screen_per_corner:
-        corners = max(1, len(pool.pairs) // pool.cfg.per_corner)
-        if cfg.screen_per_corner * corners < len(pool.pairs):
-            n_screen = cfg.screen_per_corner * corners
+    n_screen = pool.screen_size(cfg.screen_per_corner)
     n_promote = max(cfg.elites, math.ceil(cfg.promote * (cfg.population + 1)))
     for it in range(cfg.iterations):
         # sample: the mean itself first, then the population around it
@@ -248,12 +244,3 @@ def polish(
         if progress is not None:
             progress(best.score.fitness, pool.evaluations - start_evals)
     return best
-
-
-def prior_mean(dim: int) -> np.ndarray:
-    """The prior's mean: where a search without a meta-controller starts."""
-    return np.zeros(dim)
-
-
-def mean_latent(latents: Sequence[np.ndarray]) -> np.ndarray:
-    return np.mean(np.asarray(latents, np.float64), axis=0)

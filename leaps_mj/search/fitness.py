@@ -198,6 +198,12 @@ class FitnessPool:
         """Distinct programs scored."""
         return len(self.runs)
 
+    def screen_size(self, per_corner: int) -> int | None:
+        """Leading training starts that hold ``per_corner`` of each corner (a screening's
+        prefix); None when that is no screening (0, or every start)."""
+        n = per_corner * max(1, len(self.pairs) // self.cfg.per_corner)
+        return n if 0 < n < len(self.pairs) else None
+
     def score(self, programs: Sequence[Program], n: int | None = None) -> list[ProgramScore]:
         """Scores of ``programs`` (canonical ones: see :func:`canonical`) on the first ``n``
         training starts (None: all), in their order."""

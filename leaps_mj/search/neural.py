@@ -3,22 +3,14 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from leaps_mj.search.evaluate import (
-    EpisodeScore,
-    EvalConfig,
-    EvalReport,
-    corner_starts,
-    is_blocked,
-    return_bound,
-    shortest_path,
-)
-from leaps_mj.sim.arena import load_arena
+from leaps_mj.search.evaluate import EvalConfig, EvalReport, corner_starts, score_episode
 
 SHIPPED = "ppo_neural.zip"  # leaps_mj/weights/
 
@@ -109,14 +101,23 @@ def shipped_neural_path() -> Path:
     return Path(str(resources.files("leaps_mj") / "weights" / SHIPPED))
 
 
+class _Episode(NamedTuple):
+    """What the yardstick reads of an episode (a Trajectory has the same fields)."""
+
+    episode_return: float
+    success: bool
+    crashed: bool
+    steps: int
+    path_length: float
+
+
 def evaluate_policy(model, cfg: EvalConfig) -> EvalReport:
     """The ``eval`` yardstick for a policy on primitives: the same starts as for a program."""
     from leaps_mj.sim.env import ArenaEnv
 
     env = ArenaEnv(obs_mode="vector")
-    layout = env.layout
     scores = []
-    for goal, start in corner_starts(load_arena().layout, cfg):
+    for goal, start in corner_starts(env.layout, cfg):
         obs, _ = env.reset(options={"goal": list(goal), "start": list(start)})
         poses, total, info, done = [start], 0.0, {}, False
         while not done:
@@ -126,22 +127,12 @@ def evaluate_policy(model, cfg: EvalConfig) -> EvalReport:
             poses.append(info["pose"])
             done = term or trunc
         xy = np.asarray(poses)[:, :2]
-        scores.append(
-            EpisodeScore(
-                goal=tuple(goal),
-                start=tuple(start),
-                episode_return=total,
-                success=bool(info.get("success")),
-                crashed=bool(info.get("crashed")),
-                steps=len(poses) - 1,
-                return_bound=return_bound(start, goal),
-                path_length=float(np.hypot(*np.diff(xy, axis=0).T).sum()),
-                shortest_path=shortest_path(start, goal, layout),
-                blocked=is_blocked(start, goal, layout),
-            )
+        episode = _Episode(
+            episode_return=total,
+            success=bool(info.get("success")),
+            crashed=bool(info.get("crashed")),
+            steps=len(poses) - 1,
+            path_length=float(np.hypot(*np.diff(xy, axis=0).T).sum()),
         )
+        scores.append(score_episode(episode, goal, start, env.layout))
     return EvalReport("<neural policy: SB3 PPO MlpPolicy on primitives>", cfg, scores)
-
-
-def config_json(cfg: NeuralConfig) -> dict:
-    return asdict(cfg)

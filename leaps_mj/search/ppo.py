@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from leaps_mj.atomic import write_text
 from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
 
 CARD_SCHEMA = 1
@@ -69,12 +70,6 @@ class PPOConfig:
         if env.get("goal") is not None:
             env["goal"] = tuple(env["goal"])
         return cls(**{**d, "net_arch": tuple(d["net_arch"])}, env=LatentEnvConfig(**env))
-
-
-def _atomic_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
 
 
 def _make_vec_env(vae, cfg: PPOConfig):
@@ -143,7 +138,7 @@ def _callback(run_dir: Path, cfg: PPOConfig, card: dict, progress: bool):
             tmp = run_dir / (CHECKPOINT + ".tmp.zip")
             self.model.save(tmp)
             os.replace(tmp, run_dir / CHECKPOINT)
-            _atomic_json(run_dir / CARD, card)
+            write_text(run_dir / CARD, json.dumps(card, indent=1))
             self.last_save = self.num_timesteps
 
         def _on_training_end(self) -> None:

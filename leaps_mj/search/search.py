@@ -16,7 +16,7 @@ from leaps_mj.dsl.printer import to_line, to_text
 from leaps_mj.dsl.simplify import simplify
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
-from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish, prior_mean
+from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_starts
 from leaps_mj.sim.arena import load_arena
@@ -107,10 +107,6 @@ class SearchResult:
         return self.final.program
 
 
-def _score_json(s: ProgramScore) -> dict[str, float]:
-    return asdict(s)
-
-
 def _heldout_json(r: EvalReport | None) -> dict | None:
     if r is None:
         return None
@@ -159,7 +155,7 @@ def run_search(
             init = meta_controller.latents(o).mean(axis=0)
             init_name = "meta-controller"
         else:
-            init = prior_mean(vae.config.latent_dim)
+            init = np.zeros(vae.config.latent_dim)  # the prior's mean
             init_name = "prior"
         rng = np.random.default_rng([cfg.seed, 2])
         decode = vae.decode
@@ -209,7 +205,7 @@ def program_json(program: Program, score: ProgramScore, z: np.ndarray | None) ->
         "simplified": to_text(simple),
         "length": length(program),
         "simplified_length": length(simple),
-        "fitness": _score_json(score),
+        "fitness": asdict(score),
         "latent": None if z is None else [float(v) for v in z],
     }
 

@@ -27,7 +27,7 @@ class EnvConfig:
     """Configuration of ``ArenaEnv``; ``gymnasium.make`` keyword arguments override its fields."""
 
     obs_mode: str = "grid"
-    """``grid``: the (16, 32, 32) float32 tensor of SPEC.md; ``vector``: 10 float32 features."""
+    """``grid``: the (16, 32, 32) float32 grid tensor; ``vector``: 10 float32 features."""
     max_steps: int = 50
     """Primitive steps per episode; the episode is truncated after this many."""
     goal: tuple[float, float] | None = None
@@ -54,9 +54,9 @@ class ArenaEnv(gym.Env):
     """The unicycle in the walled unit square: one step is one primitive (turn, then move).
 
     Action: ``[move_dist, turn_angle]`` in [0, 0.35] x [-1, 1] (arena units, rad); values
-    outside are clipped, NaN or infinite ones raise ValueError. Reward as SPEC.md section 1,
-    in named parts in ``info``. Terminated on reaching the goal or touching the obstacle,
-    truncated after ``max_steps``.
+    outside are clipped, NaN or infinite ones raise ValueError. Reward: potential, goal bonus,
+    crash, bounce and idle parts, named in ``info``. Terminated on reaching the goal or touching
+    the obstacle, truncated after ``max_steps``.
 
     The env implements the interpreter's ``World`` protocol (``measure``, ``primitive``), and
     ``step`` and ``primitive`` share ``execute_primitive``: one reward path. Program execution

@@ -1,4 +1,4 @@
-"""Observations of the arena: the 16 x 32 x 32 grid and the compact vector (SPEC.md section 1)."""
+"""Observations of the arena: the 16 x 32 x 32 grid and the compact vector (README, the arena)."""
 
 from __future__ import annotations
 
@@ -63,7 +63,9 @@ class ObservationBuilder:
         ).astype(np.float32)
 
     def grid(self, pose: tuple[float, float, float], goal: tuple[float, float]) -> np.ndarray:
-        """The (16, 32, 32) float32 grid; channels as in SPEC.md, 10-15 zero."""
+        """The (16, 32, 32) float32 grid: planes of x, y, cos theta, sin theta (0-3), goal and
+        obstacle markers (4, 5), goal distance, goal alignment, obstacle and border distance
+        (6-9, see :func:`features`); 10-15 zero."""
         if goal != self._goal_key:  # the markers are cached per goal
             self._template[4] = self.goal_plane(goal)
             self._goal_key = goal

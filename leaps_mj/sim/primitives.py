@@ -37,7 +37,7 @@ class DriveConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Reward of one primitive (SPEC.md section 1)."""
+    """Reward of one primitive: potential, goal bonus, crash, bounce and idle parts."""
 
     potential_scale: float = 10.0
     """Times (previous - current) Euclidean distance from the centre to the goal point."""

@@ -167,7 +167,7 @@ def rollout(
         env: The arena env; its own limit (50 primitives) ends the episode.
         seed: Seeds the reset (random goal corner and start where they are not given).
         goal: A fixed goal point; else a random corner.
-        start: A fixed start (x, y, theta); else drawn as SPEC.md says.
+        start: A fixed start (x, y, theta); else drawn from the arena's start distribution.
         mode: ``once`` (the reference) or ``cyclic``.
         explain: Record why each primitive ran. MuJoCo's substep poses are kept when the env
             was made with ``record_substeps=True`` (for smooth video).

@@ -13,7 +13,7 @@ Pose = tuple[float, float, float]
 Goal = tuple[float, float]
 
 NEAR_OBSTACLE_PROB = 0.3
-"""Share of episodes that start near the obstacle (SPEC.md section 1)."""
+"""Share of episodes that start near the obstacle (README, the arena)."""
 NEAR_RING = (0.08, 0.15)
 """A near start's centre-to-surface distance to the obstacle lies in this ring."""
 MIN_OBSTACLE_CLEARANCE = 0.08
@@ -43,7 +43,7 @@ def sample_start(
     layout: Layout,
     near_obstacle_prob: float = NEAR_OBSTACLE_PROB,
 ) -> Pose:
-    """A start pose (x, y, theta) as SPEC.md section 1 draws it.
+    """A start pose (x, y, theta) drawn from the arena's start distribution.
 
     theta is uniform in [-pi, pi]. With probability ``near_obstacle_prob`` the centre is uniform
     by area over the ring of centre-to-surface distances NEAR_RING around the obstacles,

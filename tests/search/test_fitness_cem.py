@@ -29,6 +29,9 @@ class SyntheticPool:
     def distinct(self) -> int:
         return len(self.cache)
 
+    def screen_size(self, per_corner: int) -> None:
+        return None  # one score per program: nothing to screen
+
     def score(self, programs):
         out = []
         for p in programs:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 
@@ -10,7 +12,49 @@ def write_text(path: str | Path, text: str) -> Path:
     """Writes ``text`` (UTF-8, ``\\n`` line ends) to ``path`` atomically."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", encoding="utf-8", newline="\n") as f:
-        f.write(text)
+    try:
+        with tmp.open("w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
     return path
+
+
+def partial_name(path: str | Path) -> Path:
+    """The temporary name a file is written under before it is renamed into place: hidden, beside
+    the target, keeping the suffix (writers choose their format by it)."""
+    path = Path(path)
+    return path.with_name(f".{path.stem}.partial{path.suffix}")
+
+
+@contextmanager
+def staged(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
+    """Temporary names for ``paths``, renamed onto them together when the block ends.
+
+    Missing folders above the targets are made first. If the block raises (Ctrl-C included),
+    every temporary is removed, so are the folders made, and no target is touched: a command
+    that writes several files leaves all of them or none.
+    """
+    finals = [Path(p) for p in paths]
+    tmps = [partial_name(p) for p in finals]
+    created: list[Path] = []  # folders made here, removed again (when empty) on failure
+    for folder in dict.fromkeys(p.parent for p in finals):
+        missing = [folder, *folder.parents]
+        missing = [d for d in missing if not d.exists()]
+        for d in reversed(missing):
+            d.mkdir()
+            created.append(d)
+    try:
+        yield tmps
+    except BaseException:
+        for t in tmps:
+            t.unlink(missing_ok=True)
+        for d in reversed(created):
+            with suppress(OSError):  # not empty: something else wrote there
+                d.rmdir()
+        raise
+    for t, p in zip(tmps, finals, strict=True):
+        if t.exists():
+            os.replace(t, p)

@@ -3,27 +3,142 @@
 from __future__ import annotations
 
 import argparse
+import errno
+import math
 import os
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from leaps_mj.dsl.parser import ParseError, parse
+from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.printer import to_text
+from leaps_mj.errors import UserError, clip_text
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130  # the shell's status for SIGINT
+SEED_MAX = 2**31 - 1  # numpy's legacy and torch's seeders take it whole, with room for offsets
 
 
-class UsageError(Exception):
+class UsageError(UserError):
     """Bad input named on the command line: printed as is, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad argument as one line (``leaps-mj run: argument --seed: ...``)
+    through the same boundary as every other user error, instead of usage text and exit."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+# --- argument types: every value is checked before any work starts ----------------------------
+
+
+def _int_in(lo: int, hi: int | None = None) -> Callable[[str], int]:
+    def parse_int(text: str) -> int:
+        try:
+            value = int(text, 10)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer, got {clip_text(text)!r}"
+            ) from None
+        if value < lo or (hi is not None and value > hi):
+            want = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+            raise argparse.ArgumentTypeError(f"must be {want}, got {value}")
+        return value
+
+    return parse_int
+
+
+def _float_in(lo: float, hi: float = math.inf, lo_open: bool = False) -> Callable[[str], float]:
+    def parse_float(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number, got {clip_text(text)!r}"
+            ) from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {clip_text(text)!r}")
+        if value < lo or (lo_open and value == lo) or value > hi:
+            left = "(" if lo_open else "["
+            want = f"> {lo:g}" if hi == math.inf and lo_open else f">= {lo:g}"
+            if hi != math.inf:
+                want = f"in {left}{lo:g}, {hi:g}]"
+            raise argparse.ArgumentTypeError(f"must be {want}, got {value:g}")
+        return value
+
+    return parse_float
+
+
+_seed = _int_in(0, SEED_MAX)
+_positive = _int_in(1)
+_count = _int_in(0)
+_workers = _int_in(0, 256)
+_threads = _int_in(1, 256)
+
+
+def _out_file(*suffixes: str) -> Callable[[str], str]:
+    """An output file: one of ``suffixes``, not a directory, in a directory that can be written."""
+
+    def check(text: str) -> str:
+        path = Path(text)
+        if path.suffix.lower() not in suffixes:
+            raise argparse.ArgumentTypeError(
+                f"{clip_text(text)!r} must end in {' or '.join(suffixes)}"
+            )
+        if path.is_dir():
+            raise argparse.ArgumentTypeError(f"{clip_text(text)!r} is a directory")
+        _check_writable_parent(path, argparse.ArgumentTypeError)
+        return text
+
+    return check
+
+
+def _check_writable_parent(path: Path, error: type[Exception]) -> None:
+    """Raises ``error`` unless the nearest existing folder above ``path`` can be written."""
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise error(f"{path}: cannot write there ({parent} is not a writable directory)")
+
+
+_PAIR_OPTIONS = ("--goal", "--start")
+_NUMBER_LIST = re.compile(r"-[0-9.][0-9.eE+-]*(,[0-9.eE+-]*)*")
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--goal -0.1,0.5`` as ``--goal=-0.1,0.5``: argparse would read the value as an option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg in _PAIR_OPTIONS and i + 1 < len(argv) and _NUMBER_LIST.fullmatch(argv[i + 1]):
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
 
 
 def _read_program(path: str):
     """Reads and strictly parses a program file; ParseError carries FILE:LINE:COL."""
     try:
-        text = Path(path).read_text()
+        data = Path(path).read_bytes()
     except OSError as e:
         raise UsageError(f"{path}: cannot read: {e.strerror}") from e
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        col = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
+        raise UsageError(
+            f"{path}:{line}:{col}: not UTF-8 text (byte 0x{data[e.start]:02x}); a program file "
+            "is plain text"
+        ) from None
     return parse(text, source=path)
 
 
@@ -66,13 +181,15 @@ def _cmd_simplify(args: argparse.Namespace) -> int:
 # --- run / eval --------------------------------------------------------------------------------
 
 
-def _floats(text: str, n: int, name: str) -> list[float]:
+def _floats(text: str, n: int) -> list[float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
         values = []
     if len(values) != n:
-        raise argparse.ArgumentTypeError(f"{name} takes {n} comma-separated numbers, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"takes {n} comma-separated numbers, got {clip_text(text)!r}"
+        )
     return values
 
 
@@ -80,18 +197,20 @@ def _add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="program file")
     p.add_argument(
         "--goal",
-        type=lambda t: _floats(t, 2, "--goal"),
+        type=lambda t: _floats(t, 2),
         metavar="X,Y",
         help="goal point (default: a random corner each episode)",
     )
     p.add_argument(
         "--start",
-        type=lambda t: _floats(t, 3, "--start"),
+        type=lambda t: _floats(t, 3),
         metavar="X,Y,THETA",
         help="start pose (default: random, 30%% of starts near the obstacle)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seeds goals and starts (default 0)")
-    p.add_argument("--episodes", type=int, default=1, help="episodes to run (default 1)")
+    p.add_argument("--seed", type=_seed, default=0, help="seeds goals and starts (default 0)")
+    p.add_argument(
+        "--episodes", type=_int_in(1, 100_000), default=1, help="episodes to run (default 1)"
+    )
     p.add_argument(
         "--mode",
         choices=("once", "cyclic"),
@@ -103,53 +222,62 @@ def _add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--video",
         metavar="PATH",
+        type=_out_file(".mp4", ".gif", ".png"),
         help="render to .mp4 or .gif, or the final frame to .png (episode i > 1: PATH_i)",
     )
-    p.add_argument("--rrd", metavar="PATH", help="Rerun recording of all episodes")
+    p.add_argument(
+        "--rrd", metavar="PATH", type=_out_file(".rrd"), help="Rerun recording of all episodes"
+    )
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     import json
 
+    from leaps_mj.atomic import staged
+    from leaps_mj.sim import starts
     from leaps_mj.sim.env import ArenaEnv
     from leaps_mj.sim.rollout import rollout
     from leaps_mj.viz import text
 
     program = _read_program(args.file)
-    if args.episodes < 1:
-        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     env = ArenaEnv(obs_mode="vector", record_substeps=bool(args.video))
-    trajs = []
-    try:
-        for i in range(args.episodes):
-            trajs.append(
-                rollout(
-                    program,
-                    env,
-                    seed=args.seed if i == 0 else None,
-                    goal=args.goal,
-                    start=args.start,
-                    mode=args.mode,
-                    explain=True,
-                )
-            )
-    except ValueError as e:  # a start or goal that the arena rejects
-        raise UsageError(f"{args.file}: {e}") from e
+    _check_pose_options(args, env.layout, starts)
+    videos: list[Path] = []
     if args.video:
-        from leaps_mj.viz.render import write_still, write_video
-
         base = Path(args.video)
-        write = write_still if base.suffix.lower() == ".png" else write_video
-        for i, t in enumerate(trajs):
-            path = base if i == 0 else base.with_name(f"{base.stem}_{i + 1}{base.suffix}")
-            write(t, path)
-            if not args.json:
-                print(f"video: {path}", file=sys.stderr)
-    if args.rrd:
-        from leaps_mj.viz.rerun_log import write_rrd
+        videos = [
+            base if i == 0 else base.with_name(f"{base.stem}_{i + 1}{base.suffix}")
+            for i in range(args.episodes)
+        ]
+    outputs = videos + ([Path(args.rrd)] if args.rrd else [])
+    trajs = []
+    for i in range(args.episodes):
+        trajs.append(
+            rollout(
+                program,
+                env,
+                seed=args.seed if i == 0 else None,
+                goal=args.goal,
+                start=args.start,
+                mode=args.mode,
+                explain=True,
+            )
+        )
+    with staged(outputs) as tmps:  # every video and the .rrd, or none of them
+        if args.video:
+            from leaps_mj.viz.render import write_still, write_video
 
-        write_rrd(trajs, args.rrd, env.layout)
-        if not args.json:
+            write = write_still if videos[0].suffix.lower() == ".png" else write_video
+            for t, tmp in zip(trajs, tmps, strict=False):
+                write(t, tmp)
+        if args.rrd:
+            from leaps_mj.viz.rerun_log import write_rrd
+
+            write_rrd(trajs, tmps[-1], env.layout)
+    if not args.json:
+        for path in videos:
+            print(f"video: {path}", file=sys.stderr)
+        if args.rrd:
             print(f"rerun: {args.rrd}  (replay with: rerun {args.rrd})", file=sys.stderr)
     if args.json:
         print(json.dumps(text.run_document(trajs, args.mode, to_text(program))))
@@ -165,12 +293,37 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_pose_options(args: argparse.Namespace, layout, starts) -> None:
+    """--goal and --start checked against the arena before any episode runs."""
+    goal = None
+    try:
+        if args.goal is not None:
+            goal = starts.check_goal(args.goal, layout)
+    except ValueError as e:
+        raise UsageError(f"leaps-mj run: --goal {_pair(args.goal)}: {e}") from e
+    try:
+        if args.start is not None:
+            far = (math.inf, math.inf)  # a random goal avoids the start's corner
+            starts.check_start(args.start, goal if goal is not None else far, layout)
+    except ValueError as e:
+        raise UsageError(f"leaps-mj run: --start {_pair(args.start)}: {e}") from e
+
+
+def _pair(values: list[float]) -> str:
+    return ",".join(f"{v:g}" for v in values)
+
+
 def _add_eval(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="program file")
-    p.add_argument("--per-corner", type=int, default=25, help="starts per goal corner (default 25)")
-    p.add_argument("--seed", type=int, default=0, help="seeds the starts (default 0)")
+    p.add_argument(
+        "--per-corner",
+        type=_int_in(1, 100_000),
+        default=25,
+        help="starts per goal corner (default 25)",
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="seeds the starts (default 0)")
     p.add_argument("--mode", choices=("once", "cyclic"), default="once")
-    p.add_argument("--workers", type=int, default=0, help="processes (default: automatic)")
+    p.add_argument("--workers", type=_workers, default=0, help="processes (default: automatic)")
     p.add_argument(
         "--goal", default="all", metavar="X,Y|all", help="judge on one goal corner (default all)"
     )
@@ -221,11 +374,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _add_dataset(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--n", type=int, default=50_000, help="unique programs in all splits")
-    p.add_argument("--seed", type=int, default=0, help="sampler seed (same seed, same bytes)")
+    p.add_argument(
+        "--n", type=_int_in(1, 10_000_000), default=50_000, help="unique programs in all splits"
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="sampler seed (same seed, same bytes)")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--max-tokens", type=int, default=64, help="longest program in tokens")
-    p.add_argument("--min-tokens", type=int, default=10, help="shortest program in tokens")
+    p.add_argument(
+        "--max-tokens", type=_int_in(1, 1024), default=64, help="longest program in tokens"
+    )
+    p.add_argument(
+        "--min-tokens", type=_int_in(1, 1024), default=10, help="shortest program in tokens"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -240,7 +399,8 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
         config = DatasetConfig(n=args.n, seed=args.seed, sampler=sampler)
     except ValueError as e:
         raise UsageError(f"leaps-mj dataset: {e}") from e
-    stats = write_dataset(args.out, config, progress=not args.no_progress)
+    _check_writable_parent(Path(args.out) / "x", UsageError)
+    stats = write_dataset(args.out, config, progress=not args.no_progress)  # DatasetError: exit 2
     summary = {k: stats["all"][k] for k in ("programs", "length_mean", "nested_fraction")}
     print(f"{args.out}: {json.dumps(summary)}; splits {config.split_sizes()}")
     return 0
@@ -249,23 +409,28 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
 def _add_train_vae(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset directory (leaps-mj dataset)")
     p.add_argument("--out", required=True, help="run directory: checkpoint, metrics, TensorBoard")
-    p.add_argument("--epochs", type=int, default=None, help="default: TrainConfig")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=_int_in(1, 100_000), default=None, help="default: TrainConfig")
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
-    p.add_argument("--latent-dim", type=int, default=64)
-    p.add_argument("--hidden-dim", type=int, default=None, help="GRU size (default: VAEConfig)")
-    p.add_argument("--max-tokens", type=int, default=64)
-    p.add_argument("--batch-size", type=int, default=None, help="default: TrainConfig")
-    p.add_argument("--lr", type=float, default=None, help="peak learning rate")
-    p.add_argument("--beta", type=float, default=None, help="KL weight")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--latent-dim", type=_int_in(1, 4096), default=64)
+    p.add_argument(
+        "--hidden-dim", type=_int_in(1, 4096), default=None, help="GRU size (default: VAEConfig)"
+    )
+    p.add_argument("--max-tokens", type=_int_in(1, 1024), default=64)
+    p.add_argument(
+        "--batch-size", type=_int_in(1, 1_000_000), default=None, help="default: TrainConfig"
+    )
+    p.add_argument(
+        "--lr", type=_float_in(0.0, 10.0, lo_open=True), default=None, help="peak learning rate"
+    )
+    p.add_argument("--beta", type=_float_in(0.0, 1e6), default=None, help="KL weight")
+    p.add_argument("--threads", type=_threads, default=2, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _cmd_train_vae(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from leaps_mj.vae.checkpoint import CheckpointMismatch
     from leaps_mj.vae.model import VAEConfig
     from leaps_mj.vae.train import TrainConfig, train
 
@@ -278,16 +443,23 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
         "lr": args.lr,
         "beta": args.beta,
     }
-    config = TrainConfig(
-        seed=args.seed,
-        num_threads=args.threads,
-        **{k: v for k, v in overrides.items() if v is not None},
-    )
+    try:
+        model = VAEConfig(**{**model.to_dict()})
+        config = TrainConfig(
+            seed=args.seed,
+            num_threads=args.threads,
+            **{k: v for k, v in overrides.items() if v is not None},
+        )
+    except ValueError as e:
+        raise UsageError(f"leaps-mj train-vae: {e}") from e
+    _check_run_dir(Path(args.out))
+    if not Path(args.data).is_dir():
+        raise UsageError(f"leaps-mj train-vae: --data {args.data}: no such dataset directory")
     try:
         result = train(
             args.data, args.out, model, config, resume=args.resume, progress=not args.no_progress
         )
-    except (CheckpointMismatch, FileExistsError, FileNotFoundError) as e:
+    except FileExistsError as e:
         raise UsageError(f"leaps-mj train-vae: {e}") from e
     print(f"{result.run_dir}: {result.epochs_done} epochs, {result.seconds:.0f}s")
     return 0
@@ -297,10 +469,10 @@ def _add_eval_vae(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", nargs="?", default=None, help="default: the shipped VAE")
     p.add_argument("--data", required=True, help="dataset directory")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
-    p.add_argument("--limit", type=int, default=None, help="evaluate the first N programs")
-    p.add_argument("--prior-samples", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0, help="seed of the prior samples")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--limit", type=_positive, default=None, help="evaluate the first N programs")
+    p.add_argument("--prior-samples", type=_int_in(0, 10_000_000), default=1000)
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the prior samples")
+    p.add_argument("--threads", type=_threads, default=2, help="torch CPU threads")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -311,16 +483,13 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
     import torch
 
     from leaps_mj.dsl.dataset import read_split
-    from leaps_mj.vae.checkpoint import CheckpointMismatch, load_vae, shipped_weights_path
+    from leaps_mj.vae.checkpoint import load_vae, shipped_weights_path
     from leaps_mj.vae.evaluate import evaluate
 
     torch.set_num_threads(args.threads)
     path = args.checkpoint or str(shipped_weights_path())
-    try:
-        model = load_vae(path)
-        programs = read_split(args.data, args.split)[: args.limit]
-    except (CheckpointMismatch, FileNotFoundError, ValueError) as e:
-        raise UsageError(f"leaps-mj eval-vae: {e}") from e
+    model = load_vae(path)  # CheckpointError and DatasetError are user errors: exit 2
+    programs = read_split(args.data, args.split)[: args.limit]
     metrics = evaluate(
         model, programs, rng=np.random.default_rng(args.seed), prior_samples=args.prior_samples
     )
@@ -345,22 +514,26 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
 
 
 def _load_vae_arg(path: str | None):
-    from leaps_mj.vae.checkpoint import CheckpointMismatch, load_vae, shipped_weights_path
+    from leaps_mj.vae.checkpoint import load_vae, shipped_weights_path
 
-    try:
-        return load_vae(path), path or str(shipped_weights_path())
-    except (CheckpointMismatch, FileNotFoundError) as e:
-        raise UsageError(str(e)) from e
+    return load_vae(path), path or str(shipped_weights_path())  # CheckpointError: exit 2
 
 
 def _add_train_ppo(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vae", default=None, metavar="CKPT", help="VAE checkpoint (default: shipped)")
     p.add_argument("--out", required=True, metavar="RUN", help="run directory")
-    p.add_argument("--timesteps", type=int, default=None, help="episodes (default: PPOConfig)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--timesteps", type=_positive, default=None, help="episodes (default: PPOConfig)"
+    )
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.zip")
-    p.add_argument("--figure-episodes", type=int, default=200, help="episodes in the quiver plot")
+    p.add_argument(
+        "--figure-episodes",
+        type=_int_in(0, 100_000),
+        default=200,
+        help="episodes in the quiver plot",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -369,8 +542,8 @@ def _cmd_train_ppo(args: argparse.Namespace) -> int:
 
     from leaps_mj.search.latent_env import LatentEnvConfig
     from leaps_mj.search.ppo import PPOConfig, train_ppo
-    from leaps_mj.vae.checkpoint import CheckpointMismatch
 
+    _check_run_dir(Path(args.out))
     vae, vae_path = _load_vae_arg(args.vae)
     try:
         cfg = PPOConfig(seed=args.seed, env=LatentEnvConfig(mode=args.mode))
@@ -382,7 +555,7 @@ def _cmd_train_ppo(args: argparse.Namespace) -> int:
         run = train_ppo(
             vae, args.out, cfg, vae_path=vae_path, resume=args.resume, progress=not args.no_progress
         )
-    except (CheckpointMismatch, FileExistsError, FileNotFoundError) as e:
+    except FileExistsError as e:
         raise UsageError(f"leaps-mj train-ppo: {e}") from e
     _ppo_figures(vae, run.run_dir, run.card, args.figure_episodes, args.seed)
     last = run.card["curve"][-1] if run.card["curve"] else {"return": float("nan"), "success": 0}
@@ -431,23 +604,42 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
         )
         g.add_argument("--no-ppo", action="store_true", help="start CEM at the prior's mean")
     p.add_argument("--goal", required=True, metavar="X,Y|all", help="a goal corner, or all four")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
-    p.add_argument("--budget", type=int, default=None, help="program episodes for the method")
-    p.add_argument("--iterations", type=int, default=None, help="CEM iterations (default 40)")
-    p.add_argument("--population", type=int, default=None, help="CEM population (default 64)")
-    p.add_argument("--sigma", type=float, default=None, help="CEM sigma (default: CEMConfig)")
-    p.add_argument("--restarts", type=int, default=None, help="CEM restarts (default 3)")
+    p.add_argument("--budget", type=_positive, default=None, help="program episodes for the method")
     p.add_argument(
-        "--polish-evals", type=int, default=0 if baseline else None, help="0 turns the polish off"
+        "--iterations", type=_int_in(1, 100_000), default=None, help="CEM iterations (default 40)"
+    )
+    p.add_argument(
+        "--population", type=_int_in(2, 100_000), default=None, help="CEM population (default 64)"
+    )
+    p.add_argument(
+        "--sigma",
+        type=_float_in(0.0, 100.0, lo_open=True),
+        default=None,
+        help="CEM sigma (default: CEMConfig)",
+    )
+    p.add_argument("--restarts", type=_count, default=None, help="CEM restarts (default 3)")
+    p.add_argument(
+        "--polish-evals",
+        type=_count,
+        default=0 if baseline else None,
+        help="0 turns the polish off",
     )
     p.add_argument(
         "--no-while", action="store_true", help="decode IF/ELSE control laws only (no WHILE)"
     )
-    p.add_argument("--train-per-corner", type=int, default=None, help="training starts (64)")
-    p.add_argument("--heldout-per-corner", type=int, default=250, help="held-out starts (250)")
-    p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    p.add_argument(
+        "--train-per-corner", type=_int_in(1, 100_000), default=None, help="training starts (64)"
+    )
+    p.add_argument(
+        "--heldout-per-corner",
+        type=_int_in(0, 100_000),
+        default=250,
+        help="held-out starts (250)",
+    )
+    p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
     p.add_argument("--no-video", action="store_true", help="skip best.mp4 and best.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -463,7 +655,10 @@ def _add_baseline(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", choices=BASELINES, help="the baseline")
     _add_search_args(p, baseline=True)
     p.add_argument(
-        "--env-steps", type=int, default=None, help="ppo-neural: primitives to train on (300k)"
+        "--env-steps",
+        type=_positive,
+        default=None,
+        help="ppo-neural: primitives to train on (300k)",
     )
     p.add_argument(
         "--policy", default=None, metavar="ZIP", help="ppo-neural: judge this policy, no training"
@@ -484,10 +679,9 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
 
 def _neural_baseline(args: argparse.Namespace) -> int:
     import json
-    import os
     from dataclasses import asdict, replace
 
-    from leaps_mj.atomic import write_text
+    from leaps_mj.atomic import staged, write_text
     from leaps_mj.search.evaluate import EvalConfig
     from leaps_mj.search.neural import NeuralConfig, evaluate_policy, train_neural
     from leaps_mj.search.search import HELDOUT_OFFSET, SCHEMA_VERSION_NEURAL
@@ -509,19 +703,10 @@ def _neural_baseline(args: argparse.Namespace) -> int:
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj baseline: {e}") from e
-    out.mkdir(parents=True, exist_ok=True)
     if args.policy:
-        from stable_baselines3 import PPO
-
-        if not Path(args.policy).is_file():
-            raise UsageError(f"leaps-mj baseline: --policy {args.policy}: no such file")
-        model, seconds, curve = PPO.load(args.policy, device="cpu"), None, []
+        model, seconds, curve = _load_neural_policy(args.policy), None, []
     else:
         model, seconds, curve = train_neural(cfg, progress=not args.no_progress)
-        tmp = out / ".policy.tmp.zip"
-        model.save(tmp)
-        os.replace(tmp, out / "policy.zip")
-        plots.training_curve(curve, out / "training_curve.png", "PPO on primitives")
     report = evaluate_policy(model, hc)
     doc = report.to_json()
     doc.pop("episodes")
@@ -537,7 +722,12 @@ def _neural_baseline(args: argparse.Namespace) -> int:
         "curve": curve,
         "heldout": doc,
     }
-    write_text(out / "result.json", json.dumps(result, indent=1))
+    files = [] if args.policy else [out / "policy.zip", out / "training_curve.png"]
+    with staged([*files, out / "result.json"]) as tmps:  # all of them or none
+        if not args.policy:
+            model.save(tmps[0])
+            plots.training_curve(curve, tmps[1], "PPO on primitives")
+        write_text(tmps[-1], json.dumps(result, indent=1))
     print(
         f"ppo-neural: {cfg.env_steps if not args.policy else 'given'} primitives"
         + (f", trained in {seconds:.0f}s" if seconds else "")
@@ -545,6 +735,23 @@ def _neural_baseline(args: argparse.Namespace) -> int:
     print(f"held-out ({hc.per_corner} starts per corner, seed {hc.seed}):")
     print("\n".join("  " + line for line in eval_lines(report)))
     return 0
+
+
+def _load_neural_policy(path: str):
+    """A policy for ``leaps_mj/Arena-v0`` (vector observations), refused if it is not one."""
+    from leaps_mj.errors import CheckpointError
+    from leaps_mj.search.ppo import load_sb3_policy
+    from leaps_mj.sim.env import ArenaEnv
+
+    model = load_sb3_policy(path, "a stable-baselines3 PPO policy")
+    env = ArenaEnv(obs_mode="vector")
+    for name in ("observation_space", "action_space"):
+        theirs, ours = getattr(model, name), getattr(env, name)
+        if theirs.shape != ours.shape:
+            raise CheckpointError(
+                f"{path}: its {name} has shape {theirs.shape}, leaps_mj/Arena-v0's {ours.shape}"
+            )
+    return model
 
 
 def _search_config(args: argparse.Namespace, method: str):
@@ -582,6 +789,13 @@ def _search_config(args: argparse.Namespace, method: str):
         raise UsageError(f"leaps-mj {args.command}: {e}") from e
 
 
+def _check_run_dir(out: Path) -> None:
+    """A run directory (resumable): not a file, and somewhere it can be created."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a directory")
+    _check_writable_parent(out / "x", UsageError)
+
+
 def _check_out(out: Path) -> None:
     """Refuses an output directory before any work starts: a result there, a file in the way,
     or no permission to create it."""
@@ -589,16 +803,12 @@ def _check_out(out: Path) -> None:
         raise UsageError(f"{out}: holds a result already; choose another --out")
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: exists and is not a directory")
-    parent = out
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f"{out}: cannot write there ({parent} is not a writable directory)")
+    _check_writable_parent(out / "x", UsageError)
 
 
 def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
+    from leaps_mj.errors import CheckpointError
     from leaps_mj.search.search import run_search
-    from leaps_mj.vae.checkpoint import CheckpointMismatch
 
     out = Path(args.out)
     _check_out(out)
@@ -611,8 +821,8 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
         mc_path = args.ppo or str(shipped_meta_controller_path())
         try:
             mc = load_meta_controller(args.ppo, vae)
-        except (CheckpointMismatch, FileNotFoundError) as e:
-            raise UsageError(f"leaps-mj search: --ppo {mc_path}: {e}") from e
+        except CheckpointError as e:
+            raise UsageError(f"leaps-mj search: --ppo: {e}") from e
         if mc.card["config"]["env"]["mode"] != args.mode:
             print(
                 f"# note: the meta-controller was trained in {mc.card['config']['env']['mode']} "
@@ -650,7 +860,7 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     import json
 
-    from leaps_mj.atomic import write_text
+    from leaps_mj.atomic import staged, write_text
     from leaps_mj.dsl.printer import to_text
     from leaps_mj.search.search import result_json
     from leaps_mj.sim.env import ArenaEnv
@@ -658,7 +868,6 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     from leaps_mj.viz import plots
     from leaps_mj.viz.text import eval_lines
 
-    out.mkdir(parents=True, exist_ok=True)
     cfg = result.config
     goal, start = result.pairs[0]
     env = ArenaEnv(obs_mode="vector", record_substeps=not args.no_video)
@@ -675,19 +884,24 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     doc = result_json(result, logged, command if cfg.heldout_per_corner > 0 else None)
 
     who = f"baseline {args.name}" if args.command == "baseline" else args.command
-    write_text(
-        prog_path,
-        f"# found by: leaps-mj {who} --goal {goal_arg} --seed {cfg.seed} "
-        f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
-    )
-    plots.cem_curve(doc["iterations"], out / "cem.png", f"{who}, goal {goal_arg}, seed {cfg.seed}")
-    if not args.no_video:
-        from leaps_mj.viz.render import write_video
-        from leaps_mj.viz.rerun_log import write_rrd
+    names = ["best.prog", "cem.png"] + ([] if args.no_video else ["best.mp4", "best.rrd"])
+    # result.json last: its presence means the search is complete; all of them appear or none
+    with staged([out / n for n in [*names, "result.json"]]) as tmps:
+        files = dict(zip([*names, "result.json"], tmps, strict=True))
+        write_text(
+            files["best.prog"],
+            f"# found by: leaps-mj {who} --goal {goal_arg} --seed {cfg.seed} "
+            f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
+        )
+        title = f"{who}, goal {goal_arg}, seed {cfg.seed}"
+        plots.cem_curve(doc["iterations"], files["cem.png"], title)
+        if not args.no_video:
+            from leaps_mj.viz.render import write_video
+            from leaps_mj.viz.rerun_log import write_rrd
 
-        write_video(logged, out / "best.mp4")
-        write_rrd([logged], out / "best.rrd", env.layout)
-    write_text(out / "result.json", json.dumps(doc, indent=1))  # last: its presence means complete
+            write_video(logged, files["best.mp4"])
+            write_rrd([logged], files["best.rrd"], env.layout)
+        write_text(files["result.json"], json.dumps(doc, indent=1))
     best = doc["best"]
     print(
         f"program ({cfg.fitness.mode} mode, {best['length']['statements']} statements, "
@@ -742,7 +956,7 @@ COMMANDS: dict[str, Command] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="leaps-mj", description=__doc__)
+    parser = _Parser(prog="leaps-mj", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (help_text, add, _) in COMMANDS.items():
         add(sub.add_parser(name, help=help_text, description=help_text))
@@ -750,18 +964,45 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Runs one command. The error boundary: a user error (``UserError``: bad text, value, path,
+    checkpoint, dataset) is one line on stderr and exit 2; Ctrl-C is one line and 130; a full
+    disk is one line and 1; anything else is a bug and keeps its traceback."""
+    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    name = "leaps-mj"
     try:
-        return COMMANDS[args.command][2](args)
-    except (ParseError, UsageError) as e:  # ParseError reads FILE:LINE:COL: message
-        print(str(e), file=sys.stderr)
+        args = build_parser().parse_args(argv)
+        name = f"leaps-mj {args.command}"
+        status = COMMANDS[args.command][2](args)
+        sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
+        return status
+    except UserError as e:  # ParseError reads FILE:LINE:COL: message
+        print(_one_line(str(e)), file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's status for SIGINT
-        print(f"leaps-mj {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `leaps-mj run ... | head`: the reader left, not an error
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _drop_stdout()
         return 0
+    except OSError as e:
+        if e.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            raise
+        _drop_stdout()
+        where = f" {e.filename}" if e.filename else " (stdout)"
+        print(f"{name}: cannot write{where}: {e.strerror}", file=sys.stderr)
+        return 1
+
+
+def _one_line(message: str, limit: int = 500) -> str:
+    return clip_text(" ".join(message.split("\n")), limit)
+
+
+def _drop_stdout() -> None:
+    """Points stdout at /dev/null so the interpreter's last flush cannot fail again."""
+    from contextlib import suppress
+
+    with suppress(OSError, ValueError):  # no real file descriptor (e.g. captured by a test)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 if __name__ == "__main__":

@@ -97,9 +97,16 @@ def test_run_rejects_bad_program_and_bad_start(tmp_path, seek, capsys):
     assert main(["run", str(bad)]) == 2
     assert capsys.readouterr().err.startswith(f"{bad}:2:6: TURN parameter 2 is outside")
     assert main(["run", str(seek), "--start", "0.5,0.5,0"]) == 2
-    assert "0.5" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["run", str(seek), "--goal", "1"])
+    err = capsys.readouterr().err
+    assert err.startswith("leaps-mj run: --start 0.5,0.5,0: ") and "inside the obstacle" in err
+    assert main(["run", str(seek), "--goal", "1"]) == 2
+    assert capsys.readouterr().err == (
+        "leaps-mj run: argument --goal: takes 2 comma-separated numbers, got '1'\n"
+    )
+    assert main(["run", str(seek), "--goal", "0.5,0.5"]) == 2
+    assert capsys.readouterr().err == (
+        "leaps-mj run: --goal 0.5,0.5: goal (0.5, 0.5) is inside the obstacle\n"
+    )
 
 
 def test_eval_json_has_corners_and_overall(seek, capsys):

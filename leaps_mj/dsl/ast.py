@@ -76,21 +76,9 @@ class Program:
         _emit_block(self.body, ids, params)
         return TokenSeq(np.asarray(ids, np.int64), np.asarray(params, np.float32))
 
-    @classmethod
-    def from_tokens(cls, ids: np.ndarray | list[int], params: np.ndarray | list[float]) -> Program:
-        """Strictly parses a token sequence (trailing EOS/PAD allowed); raises ParseError."""
-        from leaps_mj.dsl.parser import parse_tokens
-
-        return parse_tokens(ids, params)
-
     def __len__(self) -> int:
         """Number of tokens in the token form."""
         return int(len(self.to_tokens().ids))
-
-    def __str__(self) -> str:
-        from leaps_mj.dsl.printer import to_text
-
-        return to_text(self)
 
 
 def _emit_cond(cond: Cond, ids: list[int], params: list[float]) -> None:

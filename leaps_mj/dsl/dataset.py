@@ -15,6 +15,9 @@ The same config (seed included) gives the same bytes.
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import tempfile
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -27,6 +30,7 @@ from leaps_mj.dsl.parser import ParseError, parse
 from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
 from leaps_mj.dsl.tokens import VOCAB_VERSION, Tok
+from leaps_mj.errors import DatasetError
 
 SCHEMA_VERSION = 1
 SPLITS = ("train", "val", "test")
@@ -91,9 +95,10 @@ def sample_unique(
     if bar is not None:
         bar.close()
     if len(programs) < config.n:
-        raise RuntimeError(
+        raise DatasetError(
             f"only {len(programs)} unique programs of {config.n} after "
-            f"{config.n * config.max_draws_per_program} draws"
+            f"{config.n * config.max_draws_per_program} draws: ask for fewer (--n) or allow "
+            "longer ones (--max-tokens)"
         )
     return programs, duplicates
 
@@ -130,14 +135,23 @@ def program_stats(programs: list[Program]) -> dict:
 
 
 def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False) -> dict:
-    """Samples the dataset of ``config`` and writes it under ``out``; returns the stats."""
+    """Samples the dataset of ``config`` and writes it under ``out``; returns the stats.
+
+    The directory appears whole or not at all: it is written beside ``out`` under a temporary
+    name and renamed into place; an old dataset there is replaced only then.
+
+    Raises:
+        DatasetError: ``out`` is a file, or a directory that holds something other than a dataset.
+    """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not is_dataset_dir(out):
+        raise DatasetError(
+            f"{out}: exists and is not a dataset directory (it would be replaced): choose another"
+            " --out"
+        )
     rng = np.random.default_rng(config.seed)
     programs, duplicates = sample_unique(config, rng, progress)
     parts = split(programs, config)
-    for name, part in parts.items():
-        write_text(out / f"{name}.txt", "".join(to_line(p) + "\n" for p in part))
     stats = {
         "schema_version": SCHEMA_VERSION,
         "duplicates_dropped": duplicates,
@@ -152,28 +166,62 @@ def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False
         "files": {name: f"{name}.txt" for name in SPLITS},
         "config": asdict(config),
     }
-    write_text(out / "stats.json", json.dumps(stats, indent=2) + "\n")
-    write_text(out / "config.json", json.dumps(meta, indent=2) + "\n")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    old = None
+    try:
+        for name, part in parts.items():
+            write_text(tmp / f"{name}.txt", "".join(to_line(p) + "\n" for p in part))
+        write_text(tmp / "stats.json", json.dumps(stats, indent=2) + "\n")
+        write_text(tmp / "config.json", json.dumps(meta, indent=2) + "\n")
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{tmp.name.rsplit('-', 1)[-1]}")
+            os.replace(out, old)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and not out.exists():
+            os.replace(old, out)  # put the old dataset back
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
     return stats
 
 
+def is_dataset_dir(path: Path) -> bool:
+    """Whether ``path`` is a directory holding only what ``write_dataset`` writes (or nothing)."""
+    if not path.is_dir():
+        return False
+    ours = {"config.json", "stats.json"} | {f"{name}.txt" for name in SPLITS}
+    return all(p.name in ours for p in path.iterdir())
+
+
 def read_split(data_dir: str | Path, split_name: str) -> list[Program]:
-    """Reads one split; a bad line raises ValueError naming FILE:LINE."""
+    """Reads one split.
+
+    Raises:
+        DatasetError: no such split, not UTF-8, or a bad line (the message names FILE:LINE:COL).
+    """
     if split_name not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split_name!r}")
     path = Path(data_dir) / f"{split_name}.txt"
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no such split (make one with `leaps-mj dataset`)")
+    if not path.is_file():
+        raise DatasetError(f"{path}: no such split (make one with `leaps-mj dataset`)")
     programs = []
-    with path.open(encoding="utf-8") as f:
-        for i, line in enumerate(f, start=1):
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                programs.append(parse(line, source=str(path)))
-            except ParseError as e:
-                raise ValueError(f"{path}:{i}:{e.col}: {e.message}") from e
+    try:
+        with path.open(encoding="utf-8") as f:
+            for i, line in enumerate(f, start=1):
+                line = line.strip()
+                if not line:
+                    continue
+                try:
+                    programs.append(parse(line, source=str(path)))
+                except ParseError as e:
+                    raise DatasetError(f"{path}:{i}:{e.col}: {e.message}") from None
+    except UnicodeDecodeError:
+        raise DatasetError(f"{path}: not UTF-8 text (a split is one program per line)") from None
+    except OSError as e:
+        raise DatasetError(f"{path}: cannot read: {e.strerror}") from None
     return programs
 
 

@@ -11,11 +11,12 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
 from leaps_mj.dsl.tokens import ACTIONS, CONDITIONS, PARAM_RANGES, Tok
+from leaps_mj.errors import UserError, clip_text
 
 KEYWORDS = {t.name: t for t in Tok if t not in (Tok.PAD, Tok.EOS)}
 
 
-class ParseError(ValueError):
+class ParseError(UserError, ValueError):
     """Bad program text: where (line, column, 1-based), what was found and what was expected."""
 
     def __init__(
@@ -40,11 +41,19 @@ class _Lex(NamedTuple):
     col: int
 
 
+# Numbers and keywords are ASCII ([0-9], not \d: "MOVE \u0660.2" is not 0.2). A number glued to
+# letters ("0x10", "1_0", "0.2.3") and a word with a non-ASCII letter in it ("M\u041eVE", a
+# look-alike) are lexed whole, so the message names the whole thing.
 _TOKEN_RE = re.compile(
     r"(?P<ws>[ \t\r]+)|(?P<nl>\n)|(?P<comment>#[^\n]*)"
-    r"|(?P<number>[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)"
-    r"|(?P<word>[A-Za-z_][A-Za-z0-9_]*)|(?P<punct>[{};])|(?P<bad>.)"
+    r"|(?P<number>[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?(?![\w.]))"
+    r"|(?P<badnum>[+-]?\.?[0-9][\w.+-]*)"
+    r"|(?P<word>[A-Za-z_][A-Za-z0-9_]*(?!\w))|(?P<badword>\w+)"
+    r"|(?P<punct>[{};])|(?P<bad>.)"
 )
+
+MAX_NESTING = 100
+"""Deepest nesting of WHILE/IF blocks the parsers accept (a message, not a RecursionError)."""
 
 
 def _lex(text: str) -> list[_Lex]:
@@ -67,7 +76,16 @@ def _lex(text: str) -> list[_Lex]:
 
 
 def _describe(lex: _Lex) -> str:
-    return "end of input" if lex.kind == "eof" else repr(lex.text)
+    return "end of input" if lex.kind == "eof" else repr(clip_text(lex.text))
+
+
+def _non_ascii(text: str) -> str:
+    """Names the first non-ASCII character of ``text`` and where it sits in it."""
+    import unicodedata
+
+    i, ch = next((i, c) for i, c in enumerate(text) if not c.isascii())
+    name = unicodedata.name(ch, "unnamed")
+    return f"character {i + 1} is {ch!r} (U+{ord(ch):04X} {name}), not ASCII"
 
 
 # --- strict text parser ------------------------------------------------------------------------
@@ -79,6 +97,7 @@ class _TextParser:
     def __init__(self, text: str, source: str):
         self.toks = _lex(text)
         self.i = 0
+        self.depth = 0
         self.source = source
 
     def error(self, lex: _Lex, message: str, expected: str = "") -> ParseError:
@@ -90,7 +109,26 @@ class _TextParser:
     def next(self) -> _Lex:
         lex = self.toks[self.i]
         self.i += 1
+        if lex.kind == "badnum":
+            raise self.error(
+                lex,
+                f"bad number {_describe(lex)}: parameters are decimal numbers such as 0.25, -1 or "
+                "2e-1",
+                "a number",
+            )
+        if lex.kind == "badword":
+            raise self.error(
+                lex, f"unknown word {_describe(lex)}: {_non_ascii(lex.text)}", "a keyword"
+            )
         return lex
+
+    def enter(self, opener: _Lex) -> None:
+        """Counts one more open block; past MAX_NESTING the program is refused."""
+        self.depth += 1
+        if self.depth > MAX_NESTING:
+            raise self.error(
+                opener, f"blocks nested more than {MAX_NESTING} deep", "a shallower program"
+            )
 
     def keyword(self, lex: _Lex) -> Tok | None:
         if lex.kind != "word":
@@ -99,7 +137,7 @@ class _TextParser:
         if tok is None:
             hint = KEYWORDS.get(lex.text.upper())
             suggestion = f"; did you mean {hint.name}?" if hint is not None else ""
-            raise self.error(lex, f"unknown word {lex.text!r}{suggestion}", "a keyword")
+            raise self.error(lex, f"unknown word {_describe(lex)}{suggestion}", "a keyword")
         return tok
 
     def expect_word(self, tok: Tok, context: str) -> None:
@@ -154,12 +192,17 @@ class _TextParser:
         if tok in ACTIONS:
             return Action(tok, self.param(tok, lex), lex.line)
         if tok == Tok.WHILE:
+            self.enter(lex)
             cond = self.cond()
             self.expect_word(Tok.DO, "after the WHILE condition")
-            return While(cond, self.body(lex, "WHILE"), lex.line)
+            stmt: Stmt = While(cond, self.body(lex, "WHILE"), lex.line)
+            self.depth -= 1
+            return stmt
         if tok == Tok.IF:
+            self.enter(lex)
             cond = self.cond()
             then, orelse = self.if_bodies(lex)
+            self.depth -= 1
             return If(cond, then, orelse, lex.line)
         found = _describe(lex)
         raise self.error(
@@ -277,6 +320,7 @@ class _TokenParser:
         self.toks = toks
         self.params = params
         self.i = 0
+        self.depth = 0
 
     def error(self, message: str, expected: str) -> ParseError:
         tok = self.toks[self.i]
@@ -310,6 +354,10 @@ class _TokenParser:
 
     def block(self, terminators: tuple[Tok, ...]) -> tuple[Stmt, ...]:
         body: list[Stmt] = []
+        if terminators:
+            self.depth += 1
+            if self.depth > MAX_NESTING:
+                raise self.error(f"blocks nested more than {MAX_NESTING} deep", "a statement")
         toks = self.toks
         params = self.params
         while (tok := toks[self.i]) is not None and tok not in terminators:
@@ -338,6 +386,8 @@ class _TokenParser:
             else:
                 self.i -= 1
                 raise self.error(f"expected a statement, found {tok.name}", "a statement")
+        if terminators:
+            self.depth -= 1
         return tuple(body)
 
     def cond(self) -> Cond:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.parser import parse_tokens
 from leaps_mj.dsl.tokens import HAS_PARAM, PARAM_HI, PARAM_LO
 from leaps_mj.search.fitness import FitnessPool, ProgramScore, canonical
 
@@ -201,7 +202,7 @@ def with_parameters(program: Program, units: np.ndarray) -> Program:
     values = np.clip(np.round(lo + np.clip(units, 0.0, 1.0) * (hi - lo), 3), lo, hi)
     params = params.copy()
     params[idx] = values
-    return canonical(Program.from_tokens(ids, params))
+    return canonical(parse_tokens(ids, params))
 
 
 def parameter_units(program: Program) -> np.ndarray:

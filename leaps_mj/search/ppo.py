@@ -170,26 +170,29 @@ def train_ppo(
 
     Raises:
         FileExistsError: RUN holds a run and ``resume`` is off.
-        FileNotFoundError: ``resume`` and no checkpoint in RUN.
+        CheckpointError: ``resume`` and no whole checkpoint or card in RUN.
         CheckpointMismatch: the checkpoint was trained with another config or VAE.
     """
     import torch
     from stable_baselines3 import PPO
 
+    from leaps_mj.errors import CheckpointError
     from leaps_mj.vae.checkpoint import CheckpointMismatch, check_fingerprint, fingerprint
 
     run_dir = Path(run_dir)
     ckpt = run_dir / CHECKPOINT
     if resume:
         if not ckpt.exists():
-            raise FileNotFoundError(f"{ckpt}: no checkpoint to resume")
-        card = json.loads((run_dir / CARD).read_text())
+            raise CheckpointError(f"{ckpt}: no checkpoint to resume")
+        load_sb3_policy(ckpt, "a meta-controller checkpoint")  # refuses a damaged file first
+        card = read_card(run_dir / CARD)
         saved = {**card["config"], "timesteps": cfg.timesteps}
-        if saved != cfg.to_dict():
-            key = next(k for k in saved if saved[k] != cfg.to_dict()[k])
+        ours = cfg.to_dict()
+        if saved != ours:
+            key = next(k for k in sorted(set(saved) | set(ours)) if saved.get(k) != ours.get(k))
             raise CheckpointMismatch(
-                f"{run_dir}: config field {key} is {saved[key]!r} in the run but "
-                f"{cfg.to_dict()[key]!r} here"
+                f"{run_dir}: config field {key} is {saved.get(key, '<missing>')!r} in the run but "
+                f"{ours.get(key, '<missing>')!r} here"
             )
         check_fingerprint(card["vae"], vae, str(run_dir))
         card["seconds_before"] = card.get("seconds", 0.0)
@@ -266,11 +269,10 @@ def load_meta_controller(path: str | Path | None, vae) -> MetaController:
     .json card beside it) and checks it was trained with ``vae``.
 
     Raises:
-        FileNotFoundError: no checkpoint or card there.
-        CheckpointMismatch: trained with another VAE (the message names what differs).
+        CheckpointError: no checkpoint or card there, not an SB3 policy, a card that is not one,
+            or trained with another VAE (CheckpointMismatch: the message names what differs).
     """
-    from stable_baselines3 import PPO
-
+    from leaps_mj.errors import CheckpointError
     from leaps_mj.vae.checkpoint import check_fingerprint
 
     path = shipped_meta_controller_path() if path is None else Path(path)
@@ -281,11 +283,60 @@ def load_meta_controller(path: str | Path | None, vae) -> MetaController:
         card_path = path.with_suffix(".json") if path.name != CHECKPOINT else path.parent / CARD
     for p in (zip_path, card_path):
         if not p.is_file():
-            raise FileNotFoundError(f"{p}: no such file (a meta-controller is a .zip and its card)")
-    card = json.loads(card_path.read_text())
+            raise CheckpointError(f"{p}: no such file (a meta-controller is a .zip and its card)")
+    card = read_card(card_path)
     check_fingerprint(card.get("vae", {}), vae, str(path))
-    model = PPO.load(zip_path, device="cpu")
+    model = load_sb3_policy(zip_path, "a meta-controller")
+    want = (vae.config.latent_dim,)
+    if model.action_space.shape != want:
+        raise CheckpointError(
+            f"{zip_path}: its actions have shape {model.action_space.shape}, the VAE's latents "
+            f"{want}"
+        )
     return MetaController(model, card, str(path))
+
+
+def read_card(card_path: Path) -> dict[str, Any]:
+    """A meta-controller's card (JSON), with the keys loading and resuming read.
+
+    Raises:
+        CheckpointError: no such file, not JSON, or a key missing (named).
+    """
+    from leaps_mj.errors import CheckpointError
+    from leaps_mj.vae.checkpoint import require_keys
+
+    try:
+        card = json.loads(card_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CheckpointError(f"{card_path}: no such file (the run's card)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{card_path}: not a meta-controller card ({e})") from None
+    require_keys(card, ("config", "vae", "curve"), str(card_path))
+    require_keys(card["config"], ("env",), f"{card_path}: config")
+    require_keys(card["config"]["env"], ("mode", "bound"), f"{card_path}: config.env")
+    return card
+
+
+def load_sb3_policy(path: str | Path, what: str):
+    """A stable-baselines3 PPO from its .zip, refused with a CheckpointError when the file is not
+    one (random bytes, truncated, another archive, a missing member)."""
+    from stable_baselines3 import PPO
+
+    from leaps_mj.errors import CheckpointError
+    from leaps_mj.vae.checkpoint import check_zip
+
+    path = check_zip(path, what)
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        missing = [m for m in ("data", "policy.pth") if m not in z.namelist()]
+    if missing:
+        raise CheckpointError(f"{path}: not {what} (no {missing[0]!r} in the archive)")
+    try:
+        return PPO.load(path, device="cpu")
+    except (ValueError, KeyError, TypeError, RuntimeError, EOFError, zipfile.BadZipFile) as e:
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise CheckpointError(f"{path}: not {what} ({first})") from None
 
 
 def heldout_report(mc: MetaController, vae, cfg):

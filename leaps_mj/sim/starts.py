@@ -76,7 +76,7 @@ def sample_start(
 
 
 def check_goal(goal: Sequence[float], layout: Layout) -> Goal:
-    """Validates a given goal point: two finite numbers inside the arena.
+    """Validates a given goal point: two finite numbers inside the arena, not in the obstacle.
 
     Raises:
         ValueError: Naming the value and what is wrong with it.
@@ -87,6 +87,8 @@ def check_goal(goal: Sequence[float], layout: Layout) -> Goal:
             f"goal {g} is outside the arena [{layout.xmin}, {layout.xmax}] x "
             f"[{layout.ymin}, {layout.ymax}]"
         )
+    if layout.obstacle_distance(*g) <= 0.0:
+        raise ValueError(f"goal {g} is inside the obstacle")
     return g
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import pickle
+import zipfile
 from dataclasses import fields
 from importlib import resources
 from pathlib import Path
@@ -11,13 +13,14 @@ from typing import Any
 import torch
 
 from leaps_mj.dsl.tokens import PARAM_RANGES, VOCAB_VERSION, Tok
+from leaps_mj.errors import CheckpointError
 from leaps_mj.vae.model import ProgramVAE, VAEConfig
 
 CHECKPOINT_SCHEMA = 1
 SHIPPED_WEIGHTS = "vae.pt"  # in the package folder leaps_mj/weights/
 
 
-class CheckpointMismatch(ValueError):
+class CheckpointMismatch(CheckpointError):
     """A checkpoint that does not fit this code's vocabulary or the requested config."""
 
 
@@ -40,18 +43,60 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Reads a checkpoint and checks its vocabulary; raises CheckpointMismatch naming the field."""
+def check_zip(path: str | Path, what: str) -> Path:
+    """Checks that ``path`` is a whole zip archive (torch and stable-baselines3 both save one).
+
+    Raises:
+        CheckpointError: no such file, a directory, not a zip archive (random bytes, JSON, a
+            truncated file: the archive's index sits at its end), or a member whose CRC fails.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"{path}: is a directory, not {what}")
     if not path.exists():
-        raise FileNotFoundError(f"{path}: no such checkpoint")
-    data = torch.load(path, map_location="cpu", weights_only=True)
+        raise CheckpointError(f"{path}: no such file ({what})")
+    try:
+        if not zipfile.is_zipfile(path):
+            raise CheckpointError(f"{path}: not {what} (truncated, or not a zip archive)")
+        with zipfile.ZipFile(path) as z:
+            damaged = z.testzip()
+    except (OSError, zipfile.BadZipFile, EOFError) as e:
+        raise CheckpointError(f"{path}: not {what} (unreadable archive: {e})") from None
+    if damaged is not None:
+        raise CheckpointError(f"{path}: damaged {what} (member {damaged} fails its CRC)")
+    return path
+
+
+def require_keys(data: Any, keys: tuple[str, ...], where: str) -> None:
+    """Raises CheckpointError naming the first of ``keys`` that ``data`` lacks."""
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{where}: not a leaps_mj checkpoint (holds {type(data).__name__})")
+    for key in keys:
+        if key not in data:
+            raise CheckpointError(f"{where}: not a whole leaps_mj checkpoint: missing key {key!r}")
+
+
+def load_checkpoint(path: str | Path, keys: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Reads a checkpoint and checks its vocabulary and that it holds ``keys``.
+
+    Raises:
+        CheckpointError: not a leaps_mj checkpoint, truncated, a missing key, or a vocabulary
+            that differs from this code's (CheckpointMismatch, naming the field).
+    """
+    path = check_zip(path, "a leaps_mj checkpoint")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{path}: not a leaps_mj checkpoint ({first})") from None
+    require_keys(data, ("schema_version",), str(path))
     if data.get("schema_version") != CHECKPOINT_SCHEMA:
         raise CheckpointMismatch(
             f"{path}: checkpoint schema_version {data.get('schema_version')!r}, this code reads "
             f"{CHECKPOINT_SCHEMA}"
         )
     check_vocabulary(data.get("vocabulary", {}), str(path))
+    require_keys(data, keys, str(path))
     return data
 
 
@@ -94,19 +139,54 @@ def _first_difference(a: Any, b: Any) -> str:
     return f"checkpoint {a!r}, code {b!r}"
 
 
+MODEL_KEYS = ("model_config", "model_state")
+MAX_SIZE = 4096  # largest config field (a dimension) a checkpoint may ask this code to build
+
+
 def model_from_checkpoint(data: dict[str, Any], where: str = "<checkpoint>") -> ProgramVAE:
+    """The model a checkpoint describes, its weights checked against its config key by key.
+
+    Raises:
+        CheckpointError: a config field unknown, missing or not a positive integer; a weight
+            missing, unexpected or of the wrong shape (the message names it).
+    """
+    require_keys(data, MODEL_KEYS, where)
     saved = data["model_config"]
+    require_keys(saved, (), f"{where}: model_config")
     known = {f.name for f in fields(VAEConfig)}
     unknown = sorted(set(saved) - known)
     if unknown:
         raise CheckpointMismatch(f"{where}: model config field {unknown[0]!r} unknown to this code")
+    for name in sorted(known):
+        value = saved.get(name)
+        if name not in saved:
+            raise CheckpointError(f"{where}: model_config is missing {name!r}")
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SIZE:
+            raise CheckpointError(
+                f"{where}: model_config.{name} is {value!r}, not a size in [0, {MAX_SIZE}]"
+            )
     if saved.get("vocab_size") != len(Tok):
         raise CheckpointMismatch(
             f"{where}: model.vocab_size is {saved.get('vocab_size')!r} in the checkpoint but "
             f"{len(Tok)} here"
         )
     model = ProgramVAE(VAEConfig(**saved))
-    model.load_state_dict(data["model_state"])
+    state = data["model_state"]
+    require_keys(state, (), f"{where}: model_state")
+    ours = model.state_dict()
+    for name, tensor in ours.items():
+        theirs = state.get(name)
+        if not isinstance(theirs, torch.Tensor):
+            raise CheckpointError(f"{where}: model_state is missing key {name!r}")
+        if tuple(theirs.shape) != tuple(tensor.shape):
+            raise CheckpointError(
+                f"{where}: model_state[{name!r}] has shape {tuple(theirs.shape)}, its model_config "
+                f"gives {tuple(tensor.shape)}"
+            )
+    extra = sorted(set(state) - set(ours))
+    if extra:
+        raise CheckpointError(f"{where}: model_state has unexpected key {extra[0]!r}")
+    model.load_state_dict(state)
     return model
 
 
@@ -119,11 +199,11 @@ def load_vae(path: str | Path | None = None, device: str | torch.device = "cpu")
     """The VAE of a checkpoint (default: the shipped weights), in eval mode.
 
     Raises:
-        CheckpointMismatch: the checkpoint's vocabulary or model config does not fit this code.
-        FileNotFoundError: no such file.
+        CheckpointError: no such file, not a leaps_mj checkpoint, truncated, a missing key, or a
+            vocabulary or model config that does not fit this code (the message names it).
     """
     path = shipped_weights_path() if path is None else Path(path)
-    data = load_checkpoint(path)
+    data = load_checkpoint(path, MODEL_KEYS)
     model = model_from_checkpoint(data, str(path))
     return model.to(device).eval()
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from leaps_mj.atomic import write_text
 from leaps_mj.dsl.dataset import read_split
 from leaps_mj.vae.checkpoint import (
     CheckpointMismatch,
@@ -62,6 +63,31 @@ class TrainConfig:
     data: str = field(default="", compare=False)
     """Dataset directory (recorded, not compared on resume)."""
 
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "bucket", "num_threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("warmup_steps", "kl_warmup_epochs", "eval_programs", "prior_samples", "seed"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("lr", "lr_final", "beta", "param_weight", "grad_clip"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        if self.lr <= 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+
+
+# What a checkpoint must hold to be resumed.
+RESUME_KEYS = (
+    "model_config",
+    "train_config",
+    "model_state",
+    "optimizer_state",
+    "epoch",
+    "step",
+    "history",
+)
 
 # Fields a resumed run may change.
 RESUMABLE_CHANGES = ("epochs", "num_threads", "data", "eval_programs", "prior_samples")
@@ -123,7 +149,7 @@ def train(
 
     start_epoch, step, history = 0, 0, []
     if resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path)
+        ckpt = load_checkpoint(ckpt_path, RESUME_KEYS)
         check_config(ckpt["model_config"], model_config, "model", str(ckpt_path))
         check_config(
             ckpt["train_config"], config, "train", str(ckpt_path), ignore=RESUMABLE_CHANGES
@@ -155,7 +181,8 @@ def train(
         "train_programs": len(train_set),
         "val_programs": len(val_set),
     }
-    (run_dir / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    write_text(run_dir / "config.json", json.dumps(meta, indent=2) + "\n")
+    _write_metrics(run_dir, history)  # a kill between checkpoint and metrics left no extra line
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run_dir))
@@ -214,8 +241,6 @@ def train(
             if k not in ("epoch", "step") and isinstance(v, float):
                 writer.add_scalar(k, v, epoch + 1)
         writer.flush()
-        with (run_dir / "metrics.jsonl").open("a") as f:
-            f.write(json.dumps(metrics) + "\n")
         save_checkpoint(
             ckpt_path,
             {
@@ -229,6 +254,7 @@ def train(
                 "metrics": metrics,
             },
         )
+        _write_metrics(run_dir, history)  # after the checkpoint: the two always agree
         if progress:
             print(
                 f"epoch {epoch + 1}: token {metrics['loss/token']:.4f} param "
@@ -241,6 +267,16 @@ def train(
     writer.close()
     elapsed = seconds_before + (time.perf_counter() - t_start)
     return TrainResult(run_dir, len(history), metrics, elapsed)
+
+
+def _write_metrics(run_dir: Path, history: list[dict]) -> None:
+    """metrics.jsonl from the checkpoint's history: one line per finished epoch, each once."""
+
+    def finite(v):  # JSON has no NaN: a diverged loss is written as null
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+
+    lines = (json.dumps({k: finite(v) for k, v in m.items()}) + "\n" for m in history)
+    write_text(run_dir / "metrics.jsonl", "".join(lines))
 
 
 def _bar(total: int, desc: str, enabled: bool):

@@ -160,17 +160,26 @@ def write_video(
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{suffix}")
     frames = render_frames(traj, cfg, arena)
-    if suffix == ".mp4":
-        writer = imageio.get_writer(
-            tmp, fps=cfg.fps, codec="libx264", macro_block_size=1, quality=7, pixelformat="yuv420p"
-        )
-    else:
-        writer = imageio.get_writer(tmp, mode="I", duration=1000 / cfg.fps, loop=0)
     try:
-        for f in frames:
-            writer.append_data(f)
-    finally:
-        writer.close()
+        if suffix == ".mp4":
+            writer = imageio.get_writer(
+                tmp,
+                fps=cfg.fps,
+                codec="libx264",
+                macro_block_size=1,
+                quality=7,
+                pixelformat="yuv420p",
+            )
+        else:
+            writer = imageio.get_writer(tmp, mode="I", duration=1000 / cfg.fps, loop=0)
+        try:
+            for f in frames:
+                writer.append_data(f)
+        finally:
+            writer.close()
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     tmp.replace(path)
     return path
 
@@ -183,5 +192,11 @@ def write_still(
     *_, last = render_frames(traj, replace(cfg, hold_frames=0), arena)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(last).save(path)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    try:
+        Image.fromarray(last).save(tmp, format="PNG")
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    tmp.replace(path)
     return path

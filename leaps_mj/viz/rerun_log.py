@@ -132,12 +132,17 @@ def write_rrd(
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-    rec.save(str(tmp))
-    goals = sorted({tuple(t.goal) for t in trajs} | set(layout.goals))
-    log_arena(rec, layout, goals)
-    for n, traj in enumerate(trajs):
-        log_trajectory(rec, traj, prefix=f"episode_{n}")
-    rec.flush()
-    rec.disconnect()
+    try:
+        rec.save(str(tmp))
+        goals = sorted({tuple(t.goal) for t in trajs} | set(layout.goals))
+        log_arena(rec, layout, goals)
+        for n, traj in enumerate(trajs):
+            log_trajectory(rec, traj, prefix=f"episode_{n}")
+        rec.flush()
+        rec.disconnect()
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
     return path

@@ -91,7 +91,7 @@ def test_search_from_a_trained_meta_controller(tmp_path, capsys):
         (["--goal", "north"], "--goal takes X,Y or all"),
         (["--goal", "1,1", "--population", "1"], "population"),
         (["--goal", "1,1", "--ppo", "nowhere.zip"], "nowhere.zip"),
-        (["--goal", "1,1", "--seed", "-1"], "seed must be >= 0"),
+        (["--goal", "1,1", "--seed", "-1"], "argument --seed: must be in [0, "),
         (["--goal", "1,1", "--budget", "0"], "budget"),
         (["--goal", "1,1", "--sigma", "nan"], "sigma"),
     ],

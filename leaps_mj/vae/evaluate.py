@@ -134,9 +134,10 @@ def prior_validity(
 def _physical_sq_error(out, batch: TokenBatch) -> float:
     from leaps_mj.vae.data import T_HAS_PARAM, to_bounded
 
-    ids = batch.ids
+    dev = out.param_raw.device  # the batch is data on the CPU; the model may be elsewhere
+    ids = batch.ids.to(dev)
     raw = out.param_raw.gather(2, ids.unsqueeze(-1)).squeeze(-1)  # (B, T)
-    err = (to_bounded(ids, raw) - batch.params).pow(2) * T_HAS_PARAM[ids]
+    err = (to_bounded(ids, raw) - batch.params.to(dev)).pow(2) * T_HAS_PARAM.to(dev)[ids]
     return float(err.sum())
 
 

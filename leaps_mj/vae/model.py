@@ -219,8 +219,7 @@ class ProgramVAE(nn.Module):
         if not greedy and rng is None:
             raise ValueError("sampling needs an rng (np.random.Generator)")
         dev = self.to_posterior.weight.device
-        z = torch.as_tensor(np.asarray(z, np.float32) if isinstance(z, np.ndarray) else z)
-        z = z.to(device=dev, dtype=torch.float32)
+        z = torch.as_tensor(z, dtype=torch.float32, device=dev)
         b = z.shape[0]
         budget = (
             self.config.max_tokens
@@ -253,13 +252,13 @@ class ProgramVAE(nn.Module):
                 tok = (logits / max(temperature, 1e-6) + gumbel).argmax(1)
             if not mask:  # the mask itself allows only PAD after EOS
                 tok = np.where(finished, Tok.PAD, tok)
-            prev = torch.from_numpy(tok).to(dev)
+            prev = torch.as_tensor(tok, device=dev)
             ids_out[rows, t] = tok
             # The parameter head runs only on the rows whose token carries a parameter.
             prev_unit = torch.zeros(len(tok), device=dev)
             sel = np.flatnonzero(HAS_PARAM[tok])
             if sel.size:
-                sel_t = torch.from_numpy(sel).to(dev)
+                sel_t = torch.as_tensor(sel, device=dev)
                 tok_sel = prev[sel_t]
                 unit = raw_to_unit(tok_sel, step.param_raw(h[sel_t], tok_sel))  # (n_sel,)
                 prev_unit[sel_t] = unit
@@ -279,7 +278,7 @@ class ProgramVAE(nn.Module):
                 state = GrammarState(
                     state.phase[keep], state.depth[keep], state.stack[keep], state.t
                 )
-                keep_t = torch.from_numpy(keep).to(dev)
+                keep_t = torch.as_tensor(keep, device=dev)
                 h, prev, prev_unit = h[keep_t], prev[keep_t], prev_unit[keep_t]
                 step.keep(keep_t)
         return Decoded(ids_out[:, : t + 1], params_out[:, : t + 1])
@@ -311,7 +310,7 @@ class ProgramVAE(nn.Module):
             mu[rows.to(dev)], logvar[rows.to(dev)] = post.mu, post.logvar
         if not sample:
             return mu
-        eps = torch.from_numpy(rng.standard_normal(mu.shape).astype(np.float32)).to(dev)
+        eps = torch.as_tensor(rng.standard_normal(mu.shape), dtype=torch.float32, device=dev)
         return mu + torch.exp(0.5 * logvar) * eps
 
     def decode(
@@ -355,7 +354,7 @@ class _DecoderStep:
     def __init__(self, model: ProgramVAE, z: torch.Tensor) -> None:
         c = model.config
         e, d, p, s, h = c.embed_dim, c.latent_dim, c.position_dim, c.slot_dim, c.hidden_dim
-        n_pos, b = c.max_tokens + 1, len(z)
+        n_pos, b, dev = c.max_tokens + 1, len(z), z.device
         gru = model.decoder
         w_ih, w_hh = gru.weight_ih_l0, gru.weight_hh_l0  # (3h, e+1+d+p+s), (3h, h)
         w_emb, w_unit = w_ih[:, :e], w_ih[:, e]
@@ -369,13 +368,13 @@ class _DecoderStep:
         pos_part = (
             model.pos_embed.weight @ w_pos.T
             if model.pos_embed is not None
-            else torch.zeros(n_pos, 3 * h)
+            else torch.zeros(n_pos, 3 * h, device=dev)
         )  # (n_pos, 3h)
         self.table = (pos_part[:, None, :] + tok_part[None, :, :]).contiguous()  # (n_pos, V+1, 3h)
         self.z_part = z @ w_z.T  # (B, 3h)
-        self.slots = model._slots(z) if s else torch.zeros(b, n_pos, 0)  # (B, n_pos, s)
+        self.slots = model._slots(z) if s else torch.zeros(b, n_pos, 0, device=dev)  # (B, n_pos, s)
         self.w_su = torch.cat([w_slot.T, 2.0 * w_unit[None, :]], 0)  # (s+1, 3h)
-        self.su = torch.empty(b, s + 1)  # slot t and the unit input of step t
+        self.su = torch.empty(b, s + 1, device=dev)  # slot t and the unit input of step t
         self.w_hh_t, self.b_hh = w_hh.T, gru.bias_hh_l0  # (h, 3h), (3h,)
         self.tok_w_t, self.tok_b = model.token_head.weight.T, model.token_head.bias  # (h, V)
         lin1, lin2 = model.param_head[0], model.param_head[2]

@@ -192,7 +192,8 @@ def train(
     for epoch in range(start_epoch, config.epochs):
         t_epoch = time.perf_counter()
         rng = np.random.default_rng(_epoch_seed(config.seed, epoch))
-        gen = torch.Generator().manual_seed(_epoch_seed(config.seed, epoch))
+        device = next(model.parameters()).device  # the posterior noise is drawn there
+        gen = torch.Generator(device=device).manual_seed(_epoch_seed(config.seed, epoch))
         beta = config.beta * min(1.0, (epoch + 1) / max(1, config.kl_warmup_epochs))
         model.train()
         sums = np.zeros(4)

@@ -43,11 +43,17 @@ def test_path_around_the_obstacle_matches_the_hand_computation():
     assert shortest_path(start, (0.5, 0.1), LAYOUT) == pytest.approx(expected, abs=1e-7)
 
 
-def test_diagonal_detour_is_symmetric_and_longer_than_the_straight_line():
-    a = shortest_path((0.75, 0.75, 0.0), (0.0, 0.0), LAYOUT)
-    b = shortest_path((0.75, 0.75, 0.0), (0.0, 0.0), LAYOUT)
-    straight = math.hypot(0.65, 0.65)
-    assert a == b and a > straight
+@pytest.mark.parametrize("start", [(0.75, 0.75), (0.8, 0.68), (0.62, 0.9)])
+def test_detours_follow_the_arenas_symmetries_and_exceed_the_straight_line(start):
+    """The arena is symmetric under the mirror y = x and the half turn about its centre: the
+    shortest path must be too (off the diagonal the two ways round differ, so a mix-up shows)."""
+    x, y = start
+    a = shortest_path((x, y, 0.0), (0.0, 0.0), LAYOUT)
+    mirrored = shortest_path((y, x, 0.0), (0.0, 0.0), LAYOUT)
+    turned = shortest_path((1.0 - x, 1.0 - y, 0.0), (1.0, 1.0), LAYOUT)
+    straight = math.hypot(x - 0.1, y - 0.1)  # to the corner (0.1, 0.1) of the goal region
+    assert a == pytest.approx(mirrored, abs=1e-9) and a == pytest.approx(turned, abs=1e-9)
+    assert a > straight + 1e-3
 
 
 def test_return_bound():

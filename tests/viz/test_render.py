@@ -60,8 +60,26 @@ def test_gif_and_still(traj, tmp_path):
 
 
 def test_rendering_does_not_touch_the_env(tmp_path):
+    """The renderer is handed the env's own arena (its model): it replays the trajectory in data
+    of its own and leaves the env's state and model as they were."""
     env = ArenaEnv(obs_mode="vector", record_substeps=True)
     t = rollout(PROGRAM, env, start=(0.2, 0.2, math.pi / 2), goal=(0.0, 1.0))
-    before = env.data.qpos.copy()
-    write_video(t, tmp_path / "a.mp4", RenderConfig(size=64, frames_per_step=1, hold_frames=0))
-    np.testing.assert_array_equal(env.data.qpos, before)
+    data_fields = ("qpos", "qvel", "mocap_pos", "ctrl", "xpos")
+    model_fields = ("geom_pos", "geom_rgba", "geom_size", "site_pos", "body_pos")
+    before = {f: getattr(env.data, f).copy() for f in data_fields}
+    model_before = {f: getattr(env.model, f).copy() for f in model_fields}
+    time_before = env.data.time
+    cfg = RenderConfig(size=64, frames_per_step=1, hold_frames=0)
+    write_video(t, tmp_path / "a.mp4", cfg, arena=env.arena)
+    for f in data_fields:
+        np.testing.assert_array_equal(getattr(env.data, f), before[f], err_msg=f)
+    for f in model_fields:
+        np.testing.assert_array_equal(getattr(env.model, f), model_before[f], err_msg=f)
+    assert env.data.time == time_before
+    # The env goes on exactly as an env that was never rendered from.
+    twin = ArenaEnv(obs_mode="vector", record_substeps=True)
+    t2 = rollout(PROGRAM, twin, start=(0.2, 0.2, math.pi / 2), goal=(0.0, 1.0))
+    again = rollout(PROGRAM, env, start=(0.3, 0.7, 0.0), goal=(1.0, 0.0))
+    twin_again = rollout(PROGRAM, twin, start=(0.3, 0.7, 0.0), goal=(1.0, 0.0))
+    np.testing.assert_array_equal(t.poses, t2.poses)
+    np.testing.assert_array_equal(again.poses, twin_again.poses)

@@ -90,19 +90,21 @@ def _out_file(*suffixes: str) -> Callable[[str], str]:
             )
         if path.is_dir():
             raise argparse.ArgumentTypeError(f"{clip_text(text)!r} is a directory")
-        _check_writable_parent(path, argparse.ArgumentTypeError)
+        _check_writable_dir(path.parent, argparse.ArgumentTypeError)
         return text
 
     return check
 
 
-def _check_writable_parent(path: Path, error: type[Exception]) -> None:
-    """Raises ``error`` unless the nearest existing folder above ``path`` can be written."""
-    parent = path.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise error(f"{path}: cannot write there ({parent} is not a writable directory)")
+def _check_writable_dir(out: Path, error: type[Exception]) -> None:
+    """Raises ``error`` unless ``out`` is, or can be made, a folder this process can write."""
+    if out.exists() and not out.is_dir():
+        raise error(f"{out}: exists and is not a directory")
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise error(f"{out}: cannot write there ({probe} is not a writable directory)")
 
 
 _PAIR_OPTIONS = ("--goal", "--start")
@@ -330,14 +332,14 @@ def _add_eval(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="one JSON document on stdout")
 
 
-def _corners(text: str):
+def _corners(args: argparse.Namespace):
     from leaps_mj.search.search import corners_from_text
     from leaps_mj.sim.arena import load_arena
 
     try:
-        return corners_from_text(text, load_arena().layout.goals)
+        return corners_from_text(args.goal, load_arena().layout.goals)
     except ValueError as e:
-        raise UsageError(str(e)) from e
+        raise UsageError(f"leaps-mj {args.command}: {e}") from e
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -348,7 +350,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     program = _read_program(args.file)
     try:
-        goals = _corners(args.goal)
+        goals = _corners(args)
         cfg = EvalConfig(
             per_corner=args.per_corner,
             seed=args.seed,
@@ -399,7 +401,7 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
         config = DatasetConfig(n=args.n, seed=args.seed, sampler=sampler)
     except ValueError as e:
         raise UsageError(f"leaps-mj dataset: {e}") from e
-    _check_writable_parent(Path(args.out) / "x", UsageError)
+    _check_writable_dir(Path(args.out), UsageError)
     stats = write_dataset(args.out, config, progress=not args.no_progress)  # DatasetError: exit 2
     summary = {k: stats["all"][k] for k in ("programs", "length_mean", "nested_fraction")}
     print(f"{args.out}: {json.dumps(summary)}; splits {config.split_sizes()}")
@@ -489,7 +491,7 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     path = args.checkpoint or str(shipped_weights_path())
     model = load_vae(path)  # CheckpointError and DatasetError are user errors: exit 2
-    programs = read_split(args.data, args.split)[: args.limit]
+    programs = read_split(args.data, args.split, model.config.max_tokens)[: args.limit]
     metrics = evaluate(
         model, programs, rng=np.random.default_rng(args.seed), prior_samples=args.prior_samples
     )
@@ -690,7 +692,7 @@ def _neural_baseline(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     _check_out(out)
-    goals = _corners(args.goal)
+    goals = _corners(args)
     try:
         cfg = NeuralConfig(seed=args.seed, goals=goals if len(goals) == 1 else None)
         if args.env_steps is not None:
@@ -761,7 +763,7 @@ def _search_config(args: argparse.Namespace, method: str):
     from leaps_mj.search.fitness import FitnessConfig
     from leaps_mj.search.search import SearchConfig
 
-    goals = _corners(args.goal)
+    goals = _corners(args)
     cem_over = {
         "iterations": args.iterations,
         "population": args.population,
@@ -791,9 +793,7 @@ def _search_config(args: argparse.Namespace, method: str):
 
 def _check_run_dir(out: Path) -> None:
     """A run directory (resumable): not a file, and somewhere it can be created."""
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a directory")
-    _check_writable_parent(out / "x", UsageError)
+    _check_writable_dir(out, UsageError)
 
 
 def _check_out(out: Path) -> None:
@@ -801,9 +801,7 @@ def _check_out(out: Path) -> None:
     or no permission to create it."""
     if (out / "result.json").exists():
         raise UsageError(f"{out}: holds a result already; choose another --out")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a directory")
-    _check_writable_parent(out / "x", UsageError)
+    _check_writable_dir(out, UsageError)
 
 
 def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:

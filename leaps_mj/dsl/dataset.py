@@ -196,11 +196,14 @@ def is_dataset_dir(path: Path) -> bool:
     return all(p.name in ours for p in path.iterdir())
 
 
-def read_split(data_dir: str | Path, split_name: str) -> list[Program]:
-    """Reads one split.
+def read_split(
+    data_dir: str | Path, split_name: str, max_tokens: int | None = None
+) -> list[Program]:
+    """Reads one split; with ``max_tokens``, a longer program is refused (a model reads no more).
 
     Raises:
-        DatasetError: no such split, not UTF-8, or a bad line (the message names FILE:LINE:COL).
+        DatasetError: no such split, not UTF-8, a bad line (the message names FILE:LINE:COL), or a
+            program longer than ``max_tokens`` (FILE:LINE).
     """
     if split_name not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split_name!r}")
@@ -215,9 +218,15 @@ def read_split(data_dir: str | Path, split_name: str) -> list[Program]:
                 if not line:
                     continue
                 try:
-                    programs.append(parse(line, source=str(path)))
+                    program = parse(line, source=str(path))
                 except ParseError as e:
                     raise DatasetError(f"{path}:{i}:{e.col}: {e.message}") from None
+                if max_tokens is not None and len(program) > max_tokens:
+                    raise DatasetError(
+                        f"{path}:{i}: a program of {len(program)} tokens, more than the model's "
+                        f"max_tokens {max_tokens}"
+                    )
+                programs.append(program)
     except UnicodeDecodeError:
         raise DatasetError(f"{path}: not UTF-8 text (a split is one program per line)") from None
     except OSError as e:

@@ -1,0 +1,428 @@
+"""The command-line contract, class by class: bad input exits 2 with one line naming what and
+where, Ctrl-C exits 130, outputs are whole or absent, and a bug keeps its traceback."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from leaps_mj import cli
+from leaps_mj.cli import main
+from leaps_mj.vae.checkpoint import shipped_weights_path
+
+SEEK = Path(__file__).resolve().parents[1] / "examples" / "seek_goal.prog"
+
+
+def one_line_error(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def files_under(path: Path) -> set[str]:
+    return {str(p.relative_to(path)) for p in path.rglob("*")}
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("contract") / "data"
+    args = ["dataset", "--n", "40", "--seed", "1", "--max-tokens", "20", "--min-tokens", "4"]
+    assert main([*args, "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+# --- the boundary itself --------------------------------------------------------------------
+
+
+def test_an_internal_error_is_not_swallowed(monkeypatch):
+    def broken(args):
+        raise RuntimeError("a bug")
+
+    name, add, _ = cli.COMMANDS["check"]
+    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, broken))
+    with pytest.raises(RuntimeError, match="a bug"):
+        main(["check", str(SEEK)])
+
+
+def test_argparse_errors_are_one_line(capsys):
+    assert main(["run"]) == 2
+    assert one_line_error(capsys).startswith("leaps-mj run: the following arguments are required")
+    assert main(["frobnicate"]) == 2
+    assert "invalid choice: 'frobnicate'" in one_line_error(capsys)
+
+
+def test_ctrl_c_is_130_with_one_line_and_no_output_left(tmp_path, capsys, monkeypatch):
+    import leaps_mj.viz.render as render
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(render, "write_video", interrupted)
+    video = tmp_path / "v.mp4"
+    assert main(["run", str(SEEK), "--episodes", "2", "--video", str(video)]) == 130
+    assert one_line_error(capsys) == "leaps-mj run: interrupted"
+    assert files_under(tmp_path) == set()
+
+
+def test_stdout_on_a_full_device_is_one_line_not_a_traceback():
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    with open("/dev/full", "w") as full:
+        r = subprocess.run(
+            [sys.executable, "-m", "leaps_mj.cli", "check", str(SEEK)],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            check=False,
+        )
+    assert r.returncode == 1
+    assert r.stderr.strip() == "leaps-mj check: cannot write (stdout): No space left on device"
+
+
+# --- program files --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["check", "simplify", "run", "eval"])
+def test_a_file_that_is_not_utf8(tmp_path, capsys, command):
+    bad = tmp_path / "latin1.prog"
+    bad.write_bytes(b"MOVE 0.2\n# caf\xe9\n")
+    assert main([command, str(bad)]) == 2
+    assert one_line_error(capsys) == (
+        f"{bad}:2:6: not UTF-8 text (byte 0xe9); a program file is plain text"
+    )
+
+
+def test_deep_nesting_is_a_message_not_a_recursion_error(tmp_path, capsys):
+    deep = tmp_path / "deep.prog"
+    deep.write_text("IF NEAR_GOAL 0.2 {\n" * 400 + "MOVE 0.1\n" + "}\n" * 400)
+    assert main(["check", str(deep)]) == 2
+    assert one_line_error(capsys) == f"{deep}:101:1: blocks nested more than 100 deep"
+    ok = tmp_path / "ok.prog"
+    ok.write_text("IF NEAR_GOAL 0.2 {\n" * 100 + "MOVE 0.1\n" + "}\n" * 100)
+    assert main(["run", str(ok), "--json"]) == 0  # the deepest accepted program runs
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("MOVE \u0660.2", "character 1 is '\u0660' (U+0660 ARABIC-INDIC DIGIT ZERO), not ASCII"),
+        ("MOVE 0x10", "bad number '0x10': parameters are decimal numbers"),
+        ("MOVE 1_0", "bad number '1_0'"),
+        ("M\u041eVE 0.2", "unknown word 'M\u041eVE': character 2 is '\u041e' (U+041E CYRILLIC"),
+        ("X" * 1_000_000, "unknown word 'XXXXXXXXXXXXXXXXXXXXXXXXXXXXXXXXXXXXX...'"),
+    ],
+)
+def test_strict_parser_messages(tmp_path, capsys, text, message):
+    f = tmp_path / "p.prog"
+    f.write_text(text)
+    assert main(["check", str(f)]) == 2
+    line = one_line_error(capsys)
+    assert message in line and len(line) < 200
+
+
+# --- values and options -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["run", str(SEEK), "--seed", "-1"], "--seed"),
+        (["eval", str(SEEK), "--seed", "-1"], "--seed"),
+        (["eval", str(SEEK), "--workers", "-1"], "--workers"),
+        (["eval", str(SEEK), "--per-corner", "0"], "--per-corner"),
+        (["run", str(SEEK), "--episodes", "0"], "--episodes"),
+        (["search", "--goal", "1,1", "--out", "o", "--sigma", "nan"], "--sigma"),
+        (["search", "--goal", "1,1", "--out", "o", "--workers", "-1"], "--workers"),
+        (["train-ppo", "--out", "o", "--seed", "-1"], "--seed"),
+        (["baseline", "random", "--goal", "1,1", "--out", "o", "--budget", "0"], "--budget"),
+    ],
+)
+def test_bad_values_are_refused_before_any_work(tmp_path, capsys, argv, option):
+    os.chdir(tmp_path)
+    assert main(argv) == 2
+    assert f"argument {option}: " in one_line_error(capsys)
+    assert files_under(tmp_path) == set()
+
+
+@pytest.mark.parametrize(
+    "extra, option",
+    [
+        (["--seed", "-1"], "--seed"),
+        (["--epochs", "0"], "--epochs"),
+        (["--beta", "nan"], "--beta"),
+        (["--latent-dim", "0"], "--latent-dim"),
+        (["--batch-size", "0"], "--batch-size"),
+        (["--threads", "0"], "--threads"),
+        (["--lr", "inf"], "--lr"),
+    ],
+)
+def test_train_vae_refuses_bad_values_and_writes_nothing(data, tmp_path, capsys, extra, option):
+    run = tmp_path / "run"
+    assert main(["train-vae", "--data", str(data), "--out", str(run), *extra]) == 2
+    assert f"argument {option}: " in one_line_error(capsys)
+    assert not run.exists()
+
+
+@pytest.mark.parametrize(
+    "extra, option",
+    [
+        (["--seed", "-1"], "--seed"),
+        (["--limit", "-3"], "--limit"),
+        (["--threads", "0"], "--threads"),
+    ],
+)
+def test_eval_vae_refuses_bad_values(data, capsys, extra, option):
+    assert main(["eval-vae", "--data", str(data), *extra]) == 2
+    assert f"argument {option}: " in one_line_error(capsys)
+
+
+def test_dataset_refuses_a_negative_seed_and_leaves_no_directory(tmp_path, capsys):
+    out = tmp_path / "d"
+    assert main(["dataset", "--n", "10", "--seed", "-1", "--out", str(out)]) == 2
+    assert "argument --seed: must be in [0, " in one_line_error(capsys)
+    assert not out.exists()
+
+
+# --- run: poses, outputs --------------------------------------------------------------------
+
+
+def test_run_goal_and_start_errors_name_the_option(capsys):
+    assert main(["run", str(SEEK), "--goal", "0.5,0.5"]) == 2
+    assert one_line_error(capsys) == (
+        "leaps-mj run: --goal 0.5,0.5: goal (0.5, 0.5) is inside the obstacle"
+    )
+    assert main(["run", str(SEEK), "--goal", "-0.1,0.5"]) == 2  # a negative value is a value
+    assert one_line_error(capsys).startswith("leaps-mj run: --goal -0.1,0.5: goal (-0.1, 0.5) is")
+    assert main(["run", str(SEEK), "--start", "0.2,0.2,-1.5", "--goal", "1,1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"][0]["start"][2] == -1.5
+
+
+def test_run_checks_the_video_format_before_simulating(tmp_path, capsys, monkeypatch):
+    import leaps_mj.sim.rollout as rollout
+
+    def never(*args, **kwargs):
+        raise AssertionError("simulated before the video path was checked")
+
+    monkeypatch.setattr(rollout, "rollout", never)
+    video = tmp_path / "v.avi"
+    assert main(["run", str(SEEK), "--video", str(video)]) == 2
+    assert "must end in .mp4 or .gif or .png" in one_line_error(capsys)
+    assert files_under(tmp_path) == set()
+
+
+def test_run_refuses_unwritable_or_blocked_output_paths(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["run", str(SEEK), "--video", str(blocker / "v.mp4")]) == 2
+    assert one_line_error(capsys) == (
+        f"leaps-mj run: argument --video: {blocker}: exists and is not a directory"
+    )
+    folder = tmp_path / "a.rrd"
+    folder.mkdir()
+    assert main(["run", str(SEEK), "--rrd", str(folder)]) == 2
+    assert "is a directory" in one_line_error(capsys)
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        assert main(["run", str(SEEK), "--rrd", str(locked / "a.rrd")]) == 2
+        assert "cannot write there" in one_line_error(capsys)
+
+
+def test_a_failure_on_episode_two_keeps_no_video_at_all(tmp_path, capsys, monkeypatch):
+    import leaps_mj.viz.render as render
+
+    calls = []
+    real = render.write_still
+
+    def fail_second(traj, path, *a, **k):
+        calls.append(path)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device", str(path))
+        return real(traj, path, *a, **k)
+
+    monkeypatch.setattr(render, "write_still", fail_second)
+    still = tmp_path / "s.png"
+    rrd = tmp_path / "r.rrd"
+    argv = ["run", str(SEEK), "--episodes", "2", "--video", str(still), "--rrd", str(rrd)]
+    assert main(argv) == 1
+    assert "No space left on device" in one_line_error(capsys)
+    assert files_under(tmp_path) == set()
+    monkeypatch.setattr(render, "write_still", real)
+    assert main(argv) == 0
+    assert files_under(tmp_path) == {"s.png", "s_2.png", "r.rrd"}
+
+
+# --- datasets ---------------------------------------------------------------------------------
+
+
+def test_dataset_out_must_be_a_dataset_directory_or_new(tmp_path, capsys):
+    blocker = tmp_path / "f"
+    blocker.write_text("x")
+    assert main(["dataset", "--n", "10", "--out", str(blocker), "--no-progress"]) == 2
+    assert one_line_error(capsys) == f"{blocker}: exists and is not a directory"
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "thesis.tex").write_text("precious")
+    assert main(["dataset", "--n", "10", "--out", str(other), "--no-progress"]) == 2
+    assert "exists and is not a dataset directory" in one_line_error(capsys)
+    assert (other / "thesis.tex").read_text() == "precious"
+
+
+def test_a_dataset_overwrite_that_dies_keeps_the_old_dataset_whole(tmp_path, monkeypatch):
+    import leaps_mj.dsl.dataset as dataset
+
+    out = tmp_path / "d"
+    base = ["dataset", "--min-tokens", "4", "--max-tokens", "20", "--out", str(out)]
+    assert main([*base, "--n", "20", "--seed", "1", "--no-progress"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real = dataset.write_text
+
+    def die_on_stats(path, text):
+        if Path(path).name == "stats.json":
+            raise KeyboardInterrupt  # as a kill would, between the splits and the metadata
+        return real(path, text)
+
+    monkeypatch.setattr(dataset, "write_text", die_on_stats)
+    assert main([*base, "--n", "30", "--seed", "2", "--no-progress"]) == 130
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]  # no temporary left
+
+
+def test_a_bad_split_line_is_one_line_with_file_line_column(data, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in ("train.txt", "val.txt", "test.txt", "config.json", "stats.json"):
+        (bad / name).write_bytes((data / name).read_bytes())
+    lines = (bad / "test.txt").read_text().splitlines()
+    lines[1] = "MOVE 0.2; TURN 7"
+    (bad / "test.txt").write_text("\n".join(lines) + "\n")
+    assert main(["eval-vae", "--data", str(bad), "--prior-samples", "1"]) == 2
+    assert one_line_error(capsys) == (
+        f"{bad / 'test.txt'}:2:16: TURN parameter 7 is outside its bounds [-1, 1]"
+    )
+
+
+# --- checkpoints ------------------------------------------------------------------------------
+
+
+def _bad_checkpoints(tmp_path: Path) -> dict[str, tuple[Path, str]]:
+    good = shipped_weights_path().read_bytes()
+    cases = {}
+
+    def make(name, content):
+        p = tmp_path / name
+        p.write_bytes(content)
+        return p
+
+    cases["truncated"] = (make("trunc.pt", good[: len(good) // 2]), "truncated")
+    cases["random"] = (make("rand.pt", os.urandom(5000)), "not a leaps_mj checkpoint")
+    cases["json"] = (make("j.pt", b'{"model_state": 1}'), "not a leaps_mj checkpoint")
+    folder = tmp_path / "dir.pt"
+    folder.mkdir()
+    cases["directory"] = (folder, "is a directory")
+    cases["missing"] = (tmp_path / "nope.pt", "no such file")
+    other_zip = tmp_path / "other.pt"
+    with zipfile.ZipFile(other_zip, "w") as z:
+        z.writestr("hello.txt", "hi")
+    cases["other zip"] = (other_zip, "not a leaps_mj checkpoint")
+    import torch
+
+    data = torch.load(shipped_weights_path(), weights_only=True)
+    del data["model_state"]
+    torch.save(data, tmp_path / "nokey.pt")
+    cases["missing key"] = (tmp_path / "nokey.pt", "missing key 'model_state'")
+    data = torch.load(shipped_weights_path(), weights_only=True)
+    data["model_state"].pop("token_head.bias")
+    torch.save(data, tmp_path / "noweight.pt")
+    cases["missing weight"] = (tmp_path / "noweight.pt", "model_state is missing key")
+    data = torch.load(shipped_weights_path(), weights_only=True)
+    data["model_config"]["hidden_dim"] = 64
+    torch.save(data, tmp_path / "shape.pt")
+    cases["wrong shape"] = (tmp_path / "shape.pt", "has shape")
+    return cases
+
+
+def test_bad_checkpoints_are_named_by_every_command_that_loads_one(data, tmp_path, capsys):
+    for what, (path, message) in _bad_checkpoints(tmp_path).items():
+        for argv in (
+            ["eval-vae", str(path), "--data", str(data), "--prior-samples", "1"],
+            ["search", "--vae", str(path), "--goal", "1,1", "--out", str(tmp_path / "o")],
+            ["train-ppo", "--vae", str(path), "--out", str(tmp_path / "o")],
+        ):
+            assert main(argv) == 2, (what, argv)
+            line = one_line_error(capsys)
+            assert str(path) in line and message in line, (what, line)
+    assert not (tmp_path / "o").exists()
+
+
+def test_resume_from_a_damaged_checkpoint_names_it(data, tmp_path, capsys):
+    run = tmp_path / "run"
+    tiny = ["--hidden-dim", "16", "--latent-dim", "4", "--max-tokens", "24", "--batch-size", "16"]
+    train = ["train-vae", "--data", str(data), "--out", str(run), *tiny, "--no-progress"]
+    assert main([*train, "--epochs", "1", "--threads", "1"]) == 0
+    ckpt = run / "checkpoint.pt"
+    good = ckpt.read_bytes()
+    ckpt.write_bytes(good[:100])
+    assert main([*train, "--epochs", "2", "--resume"]) == 2
+    assert f"{ckpt}: not a leaps_mj checkpoint (truncated" in one_line_error(capsys)
+    import torch
+
+    ckpt.write_bytes(good)
+    data_ = torch.load(ckpt, weights_only=True)
+    del data_["optimizer_state"]
+    torch.save(data_, ckpt)
+    assert main([*train, "--epochs", "2", "--resume"]) == 2
+    assert "missing key 'optimizer_state'" in one_line_error(capsys)
+
+
+def test_resumed_metrics_have_each_epoch_once(data, tmp_path):
+    """A kill between the metrics line and the checkpoint used to leave an epoch twice."""
+    run = tmp_path / "run"
+    tiny = ["--hidden-dim", "16", "--latent-dim", "4", "--max-tokens", "24", "--batch-size", "16"]
+    train = ["train-vae", "--data", str(data), "--out", str(run), *tiny, "--no-progress"]
+    assert main([*train, "--epochs", "1", "--threads", "1"]) == 0
+    metrics = run / "metrics.jsonl"
+    lines = metrics.read_text().splitlines()
+    metrics.write_text("\n".join([*lines, lines[0].replace('"epoch": 1', '"epoch": 2')]) + "\n")
+    assert main([*train, "--epochs", "2", "--resume", "--threads", "1"]) == 0
+    epochs = [json.loads(x)["epoch"] for x in metrics.read_text().splitlines()]
+    assert epochs == [1, 2]
+
+
+def test_bad_meta_controller_and_policy_files(tmp_path, capsys):
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(os.urandom(3000))
+    (tmp_path / "junk.json").write_text("{not json")
+    assert main(["search", "--goal", "1,1", "--out", str(tmp_path / "o"), "--ppo", str(junk)]) == 2
+    assert "not a meta-controller card" in one_line_error(capsys)
+    (tmp_path / "junk.json").write_text(json.dumps({"config": {}}))
+    assert main(["search", "--goal", "1,1", "--out", str(tmp_path / "o"), "--ppo", str(junk)]) == 2
+    assert "missing key 'vae'" in one_line_error(capsys)
+    argv = ["baseline", "ppo-neural", "--goal", "1,1", "--out", str(tmp_path / "o")]
+    assert main([*argv, "--policy", str(junk)]) == 2
+    assert "not a stable-baselines3 PPO policy" in one_line_error(capsys)
+    from leaps_mj.search.ppo import shipped_meta_controller_path
+
+    # A real PPO, for the wrong environment: the latent-space meta-controller.
+    assert main([*argv, "--policy", str(shipped_meta_controller_path())]) == 2
+    assert "its action_space has shape (64,)" in one_line_error(capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_program_longer_than_the_model_reads_is_named(data, tmp_path, capsys):
+    run = tmp_path / "run"
+    argv = ["train-vae", "--data", str(data), "--out", str(run), "--max-tokens", "5"]
+    assert main([*argv, "--no-progress"]) == 2
+    line = one_line_error(capsys)
+    assert (
+        line.startswith(f"{data / 'train.txt'}:") and "more than the model's max_tokens 5" in line
+    )
+    assert not run.exists()

@@ -167,6 +167,8 @@ def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False
         "config": asdict(config),
     }
     out.parent.mkdir(parents=True, exist_ok=True)
+    for stale in out.parent.glob(f".{out.name}.partial-*"):  # left by a killed earlier run
+        shutil.rmtree(stale, ignore_errors=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     old = None
     try:

@@ -35,14 +35,16 @@ class _Parser(argparse.ArgumentParser):
 # --- argument types: every value is checked before any work starts ----------------------------
 
 
+# ASCII only, as in program text: int() and float() would also take "1_0", " 5" and "\u0665".
+_INT = re.compile(r"[+-]?[0-9]+")
+_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:inf|nan)", re.I)
+
+
 def _int_in(lo: int, hi: int | None = None) -> Callable[[str], int]:
     def parse_int(text: str) -> int:
-        try:
-            value = int(text, 10)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected an integer, got {clip_text(text)!r}"
-            ) from None
+        if not _INT.fullmatch(text):
+            raise argparse.ArgumentTypeError(f"expected an integer, got {clip_text(text)!r}")
+        value = int(text)
         if value < lo or (hi is not None and value > hi):
             want = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
             raise argparse.ArgumentTypeError(f"must be {want}, got {value}")
@@ -53,12 +55,9 @@ def _int_in(lo: int, hi: int | None = None) -> Callable[[str], int]:
 
 def _float_in(lo: float, hi: float = math.inf, lo_open: bool = False) -> Callable[[str], float]:
     def parse_float(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected a number, got {clip_text(text)!r}"
-            ) from None
+        if not _FLOAT.fullmatch(text):
+            raise argparse.ArgumentTypeError(f"expected a number, got {clip_text(text)!r}")
+        value = float(text)
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"must be a finite number, got {clip_text(text)!r}")
         if value < lo or (lo_open and value == lo) or value > hi:
@@ -184,10 +183,8 @@ def _cmd_simplify(args: argparse.Namespace) -> int:
 
 
 def _floats(text: str, n: int) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
+    parts = text.split(",")
+    values = [float(v) for v in parts] if all(_FLOAT.fullmatch(v) for v in parts) else []
     if len(values) != n:
         raise argparse.ArgumentTypeError(
             f"takes {n} comma-separated numbers, got {clip_text(text)!r}"
@@ -236,14 +233,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import json
 
     from leaps_mj.atomic import staged
-    from leaps_mj.sim import starts
     from leaps_mj.sim.env import ArenaEnv
     from leaps_mj.sim.rollout import rollout
     from leaps_mj.viz import text
 
     program = _read_program(args.file)
     env = ArenaEnv(obs_mode="vector", record_substeps=bool(args.video))
-    _check_pose_options(args, env.layout, starts)
+    _check_pose_options(args, env.layout)
     videos: list[Path] = []
     if args.video:
         base = Path(args.video)
@@ -295,8 +291,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_pose_options(args: argparse.Namespace, layout, starts) -> None:
+def _check_pose_options(args: argparse.Namespace, layout) -> None:
     """--goal and --start checked against the arena before any episode runs."""
+    from leaps_mj.sim import starts
+
     goal = None
     try:
         if args.goal is not None:
@@ -446,7 +444,6 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
         "beta": args.beta,
     }
     try:
-        model = VAEConfig(**{**model.to_dict()})
         config = TrainConfig(
             seed=args.seed,
             num_threads=args.threads,

@@ -1,7 +1,10 @@
-"""The built wheel carries the arena: install it apart from the source tree and run an episode."""
+"""The built wheel carries the arena and the shipped weights: installed apart from the source
+tree, it runs an episode and the demo's first search (tiny budget) on the shipped VAE and
+meta-controller."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -64,3 +67,15 @@ def test_wheel_contains_the_arena_and_runs_an_episode(tmp_path):
     assert Path(asset).is_file()
     n, env_steps = map(int, steps.split())
     assert n == env_steps > 0
+
+    # The demo's first search, on a tiny budget, from the wheel's own weights.
+    out = tmp_path / "search"
+    search = [sys.executable, "-m", "leaps_mj.cli", "search", "--goal", "1,1", "--seed", "0"]
+    tiny = ["--budget", "30", "--heldout-per-corner", "2", "--no-video", "--no-progress"]
+    r = subprocess.run(
+        [*search, *tiny, "--out", str(out)], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert result["sources"]["vae"].startswith(str(site))
+    assert result["sources"]["meta_controller"].startswith(str(site))

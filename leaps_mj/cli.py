@@ -853,50 +853,13 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 
 
 def _write_search(out: Path, args: argparse.Namespace, result) -> None:
-    import json
-
-    from leaps_mj.atomic import staged, write_text
-    from leaps_mj.dsl.printer import to_text
-    from leaps_mj.search.search import result_json
-    from leaps_mj.sim.env import ArenaEnv
-    from leaps_mj.sim.rollout import rollout
-    from leaps_mj.viz import plots
+    from leaps_mj.experiments.outputs import eval_command, write_search
     from leaps_mj.viz.text import eval_lines
 
-    cfg = result.config
-    goal, start = result.pairs[0]
-    env = ArenaEnv(obs_mode="vector", record_substeps=not args.no_video)
-    logged = rollout(
-        result.program, env, goal=goal, start=start, mode=cfg.fitness.mode, explain=True
-    )
-    prog_path = out / "best.prog"
-    hc = cfg.heldout_config()
-    goal_arg = "all" if len(cfg.goals) > 1 else f"{cfg.goals[0][0]:g},{cfg.goals[0][1]:g}"
-    command = (
-        f"leaps-mj eval {prog_path} --mode {hc.mode} --per-corner {hc.per_corner} "
-        f"--seed {hc.seed} --goal {goal_arg}"
-    )
-    doc = result_json(result, logged, command if cfg.heldout_per_corner > 0 else None)
-
     who = f"baseline {args.name}" if args.command == "baseline" else args.command
-    names = ["best.prog", "cem.png"] + ([] if args.no_video else ["best.mp4", "best.rrd"])
-    # result.json last: its presence means the search is complete; all of them appear or none
-    with staged([out / n for n in [*names, "result.json"]]) as tmps:
-        files = dict(zip([*names, "result.json"], tmps, strict=True))
-        write_text(
-            files["best.prog"],
-            f"# found by: leaps-mj {who} --goal {goal_arg} --seed {cfg.seed} "
-            f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
-        )
-        title = f"{who}, goal {goal_arg}, seed {cfg.seed}"
-        plots.cem_curve(doc["iterations"], files["cem.png"], title)
-        if not args.no_video:
-            from leaps_mj.viz.render import write_video
-            from leaps_mj.viz.rerun_log import write_rrd
-
-            write_video(logged, files["best.mp4"])
-            write_rrd([logged], files["best.rrd"], env.layout)
-        write_text(files["result.json"], json.dumps(doc, indent=1))
+    doc, _ = write_search(out, result, who, video=not args.no_video)
+    cfg = result.config
+    hc = cfg.heldout_config()
     best = doc["best"]
     print(
         f"program ({cfg.fitness.mode} mode, {best['length']['statements']} statements, "
@@ -915,8 +878,118 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     if result.heldout is not None:
         print(f"held-out ({hc.per_corner} starts per corner, seed {hc.seed}):")
         print("\n".join("  " + line for line in eval_lines(result.heldout)))
-        print(f"reproduce: {command}")
+        print(f"reproduce: {eval_command(out, result)}")
     print(f"outputs in {out}/")
+
+
+# --- demo -------------------------------------------------------------------------------------
+
+
+def _add_demo(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="runs/demo", metavar="DIR", help="(default runs/demo)")
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument(
+        "--corner-budget", type=_positive, default=None, help="episodes per corner search (12k)"
+    )
+    p.add_argument(
+        "--all-budget", type=_positive, default=None, help="episodes for all corners (40k)"
+    )
+    p.add_argument(
+        "--heldout-per-corner", type=_int_in(1, 100_000), default=250, help="(default 250)"
+    )
+    p.add_argument("--iterations", type=_int_in(1, 100_000), default=None, help="CEM iterations")
+    p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
+    p.add_argument(
+        "--train", action="store_true", help="first train a small VAE and meta-controller"
+    )
+    p.add_argument("--no-video", action="store_true", help="skip the mp4 and .rrd files")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import replace
+
+    from leaps_mj.atomic import write_text
+    from leaps_mj.experiments.demo import (
+        DemoConfig,
+        QuickTrainConfig,
+        figure_panels,
+        rows_json,
+        run_demo,
+        train_quick,
+    )
+    from leaps_mj.experiments.outputs import write_search
+    from leaps_mj.sim.arena import load_arena
+    from leaps_mj.viz import plots
+    from leaps_mj.viz.text import demo_table
+
+    out = Path(args.out)
+    _check_writable_dir(out, UsageError)
+    cfg = DemoConfig(seed=args.seed, heldout_per_corner=args.heldout_per_corner)
+    cfg = replace(cfg, workers=args.workers, video=not args.no_video)
+    if args.corner_budget is not None:
+        cfg = replace(cfg, corner_budget=args.corner_budget)
+    if args.all_budget is not None:
+        cfg = replace(cfg, all_budget=args.all_budget)
+    if args.iterations is not None:
+        cfg = replace(cfg, cem=replace(cfg.cem, iterations=args.iterations))
+    progress = not args.no_progress
+    if args.train:
+        print(f"== training a small VAE and meta-controller in {out / 'train'}", flush=True)
+        vae, mc, sources = train_quick(out / "train", QuickTrainConfig(seed=args.seed), progress)
+    else:
+        from leaps_mj.search.ppo import load_meta_controller, shipped_meta_controller_path
+        from leaps_mj.vae.checkpoint import load_vae, shipped_weights_path
+
+        vae = load_vae()
+        mc = load_meta_controller(None, vae)
+        sources = {
+            "vae": str(shipped_weights_path()),
+            "meta_controller": str(shipped_meta_controller_path()),
+        }
+    searches = cfg.searches(load_arena().layout.goals)
+    print(
+        f"== {len(searches)} searches, seed {cfg.seed}: {cfg.corner_budget} program episodes for "
+        f"each corner, {cfg.all_budget} for all four; each found program judged on "
+        f"{cfg.heldout_per_corner} unseen starts per corner",
+        flush=True,
+    )
+    bar = None
+
+    def on_search(name, scfg) -> None:
+        nonlocal bar
+        if bar is not None:
+            bar.close()
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=scfg.cem.iterations, unit="it", desc=name, file=sys.stderr)
+
+    def on_iteration(rec) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(best=f"{rec.best_fitness:.2f}")
+
+    def write(path, result) -> None:
+        write_search(path, result, "demo", video=cfg.video)
+
+    rows, results = run_demo(vae, mc, out, cfg, sources, write, on_search, on_iteration)
+    if bar is not None:
+        bar.close()
+    for r in rows:
+        print(f"\n== {r.name}: held-out success {100 * r.success:.1f}%, return {r.mean_return:.2f}")
+        print("\n".join("  " + line for line in r.text.splitlines()))
+        if r.simplified != r.text:
+            print("  simplified:")
+            print("\n".join("    " + line for line in r.simplified.splitlines()))
+    print()
+    print("\n".join(demo_table(rows, cfg.heldout_per_corner)))
+    plots.trajectories(figure_panels(results, cfg), load_arena().layout, out / "trajectories.png")
+    write_text(out / "demo.json", json.dumps(rows_json(rows, cfg), indent=1))
+    print(f"\noutputs in {out}/: trajectories.png, demo.json, and per search best.prog, ")
+    print("  result.json, cem.png" + ("" if args.no_video else ", best.mp4, best.rrd"))
+    return 0
 
 
 # --- registry (name -> help, add-arguments, run); stages add their commands below ---------------
@@ -946,6 +1019,11 @@ COMMANDS: dict[str, Command] = {
         "run a baseline under the search's budget and yardstick",
         _add_baseline,
         _cmd_baseline,
+    ),
+    "demo": (
+        "the main job: a search per goal corner and one for all, on the shipped weights",
+        _add_demo,
+        _cmd_demo,
     ),
 }
 

@@ -65,12 +65,14 @@ def training_curve(curve: Sequence[dict], path: str | Path, title: str = "PPO") 
     return _save(fig, path)
 
 
-def _arena(ax, layout: Layout) -> None:
+def _arena(ax, layout: Layout, goal_colours: dict | None = None) -> None:
+    """Obstacles in grey, goal regions in green (or each in its colour of ``goal_colours``)."""
     for b in layout.obstacles:
         ax.add_patch(plt.Rectangle((b.cx - b.hx, b.cy - b.hy), 2 * b.hx, 2 * b.hy, color="0.4"))
     h = layout.goal_half_size
     for gx, gy in layout.goals:
-        ax.add_patch(plt.Rectangle((gx - h, gy - h), 2 * h, 2 * h, color="C2", alpha=0.25))
+        colour = (goal_colours or {}).get((gx, gy), "C2")
+        ax.add_patch(plt.Rectangle((gx - h, gy - h), 2 * h, 2 * h, color=colour, alpha=0.3))
     ax.set_xlim(layout.xmin, layout.xmax)
     ax.set_ylim(layout.ymin, layout.ymax)
     ax.set_aspect("equal")
@@ -99,4 +101,40 @@ def final_poses(
             )
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.05), ncol=2, fontsize=8)
     ax.set_title(title)
+    return _save(fig, path)
+
+
+def trajectories(
+    panels: Sequence[tuple[str, Sequence[dict]]], layout: Layout, path: str | Path
+) -> Path:
+    """One arena per panel, each episode's path drawn to its goal (solid: reached it, dashed:
+    missed), start marked with a dot and final heading with an arrow.
+
+    Args:
+        panels: (title, episodes); an episode is ``{"poses": (n, 3), "goal": (gx, gy),
+            "success": bool}``.
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.8), squeeze=False)
+    colours = {g: f"C{i}" for i, g in enumerate(layout.goals)}
+    for ax, (title, episodes) in zip(axes[0], panels, strict=True):
+        _arena(ax, layout, colours)  # each goal region in its episodes' colour
+        for ep in episodes:
+            poses = np.asarray(ep["poses"], float).reshape(-1, 3)
+            colour = colours.get(tuple(ep["goal"]), "k")
+            style = "-" if ep["success"] else "--"
+            ax.plot(poses[:, 0], poses[:, 1], style, color=colour, lw=1.4)
+            ax.plot(*poses[0, :2], "o", color=colour, ms=4)
+            x, y, th = poses[-1]
+            ax.annotate(
+                "",
+                xy=(x + 0.04 * np.cos(th), y + 0.04 * np.sin(th)),
+                xytext=(x, y),
+                arrowprops={"arrowstyle": "->", "color": colour},
+            )
+        ax.set_title(title, fontsize=9)
+    handles = [
+        plt.Line2D([], [], color="k", ls="-", label="reached the goal"),
+        plt.Line2D([], [], color="k", ls="--", label="missed"),
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False)
     return _save(fig, path)

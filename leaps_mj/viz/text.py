@@ -94,3 +94,23 @@ def eval_lines(report) -> list[str]:
         rows.append(row(f"({goal[0]:g}, {goal[1]:g})", s))
     rows.append(row("overall", report.overall()))
     return rows
+
+
+def demo_table(rows: Sequence, heldout_per_corner: int) -> list[str]:
+    """The demo's table: one row per search (``DemoRow``), held-out figures on unseen starts."""
+    head = (
+        f"{'search':<14} {'stmts':>5} {'tokens':>6} {'success':>8} {'clear':>7} {'blocked':>8} "
+        f"{'return':>7} {'episodes':>9} {'time':>6}"
+    )
+    lines = [f"held-out: {heldout_per_corner} unseen starts per searched corner", head]
+
+    def pct(v: float | None, width: int) -> str:  # None: no start of that kind
+        return f"{'-':>{width}} " if v is None else f"{100 * v:>{width}.1f}%"
+
+    for r in rows:
+        lines.append(
+            f"{r.name:<14} {r.statements:>5} {r.tokens:>6} {pct(r.success, 7)} "
+            f"{pct(r.clear_success, 6)} {pct(r.blocked_success, 7)} "
+            f"{r.mean_return:>7.2f} {r.evaluations:>9} {r.seconds:>5.0f}s"
+        )
+    return lines

@@ -1,0 +1,1 @@
+"""Experiments that compose the stages: a search's outputs on disk, the demo."""

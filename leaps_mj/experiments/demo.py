@@ -1,0 +1,204 @@
+"""The demo: a search for each goal corner and one for all four, on the shipped weights, with
+sizes that fit a few minutes on a laptop CPU; a table and one trajectory figure."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from leaps_mj.dsl.printer import to_text
+from leaps_mj.dsl.simplify import simplify
+from leaps_mj.search.cem import CEMConfig
+from leaps_mj.search.evaluate import EvalConfig, corner_starts
+from leaps_mj.search.fitness import FitnessConfig
+from leaps_mj.search.search import SearchConfig, SearchResult, length, run_search
+from leaps_mj.sim.arena import load_arena
+from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.rollout import rollout
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Sizes of the demo's searches (smaller than the search's defaults, to fit ~5 minutes)."""
+
+    seed: int = 0
+    """Seeds every search (training starts, CEM) and, plus 1e6, the held-out starts."""
+    corner_budget: int = 12_000
+    """Program episodes for each single-corner search (the search's default is 50,000)."""
+    all_budget: int = 40_000
+    """Program episodes for the all-corner search (default 200,000)."""
+    heldout_per_corner: int = 250
+    """Unseen starts per corner each found program is judged on."""
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    fitness: FitnessConfig = field(default_factory=FitnessConfig)
+    workers: int = 0
+    """Processes per search (0: one per core)."""
+    video: bool = True
+    """Write best.mp4 and best.rrd for each search."""
+
+    def searches(self, corners) -> list[tuple[str, SearchConfig]]:
+        """(name, config) of each search, in the order they run."""
+        base = SearchConfig(
+            goals=tuple(corners),
+            seed=self.seed,
+            cem=self.cem,
+            fitness=replace(self.fitness, seed=self.seed),
+            heldout_per_corner=self.heldout_per_corner,
+            workers=self.workers,
+        )
+        out = [
+            (f"corner_{g[0]:g}_{g[1]:g}", replace(base, goals=(g,), budget=self.corner_budget))
+            for g in corners
+        ]
+        out.append(("all_corners", replace(base, budget=self.all_budget)))
+        return out
+
+
+@dataclass
+class DemoRow:
+    """One search of the demo, as the table shows it."""
+
+    name: str
+    goals: list[list[float]]
+    text: str
+    simplified: str
+    statements: int
+    tokens: int
+    success: float
+    """Held-out success over the searched corners."""
+    corner_success: dict[str, float]
+    clear_success: float | None
+    """None when no held-out start of that kind was drawn."""
+    blocked_success: float | None
+    mean_return: float
+    evaluations: int
+    seconds: float
+    out: str
+
+
+def run_demo(
+    vae,
+    meta_controller,
+    out: Path,
+    cfg: DemoConfig,
+    sources: dict[str, Any],
+    write: Callable[[Path, SearchResult], None],
+    on_search: Callable[[str, SearchConfig], None] | None = None,
+    on_iteration: Callable | None = None,
+) -> tuple[list[DemoRow], dict[str, SearchResult]]:
+    """Runs the demo's searches; ``write(dir, result)`` stores each one's outputs."""
+    corners = load_arena().layout.goals
+    rows, results = [], {}
+    for name, scfg in cfg.searches(corners):
+        if on_search is not None:
+            on_search(name, scfg)
+        t0 = time.perf_counter()
+        result = run_search(vae, scfg, meta_controller, on_iteration, None, sources)
+        write(out / name, result)
+        results[name] = result
+        overall = result.heldout.overall()
+        simple = simplify(result.program).program
+        rows.append(
+            DemoRow(
+                name=name,
+                goals=[list(g) for g in scfg.goals],
+                text=to_text(result.program),
+                simplified=to_text(simple),
+                statements=length(result.program)["statements"],
+                tokens=length(result.program)["tokens"],
+                success=overall.success_rate,
+                corner_success={
+                    f"{g[0]:g},{g[1]:g}": s.success_rate
+                    for g, s in sorted(result.heldout.per_corner().items())
+                },
+                clear_success=overall.clear_success,
+                blocked_success=overall.blocked_success,
+                mean_return=overall.mean_return,
+                evaluations=result.evaluations,
+                seconds=time.perf_counter() - t0,
+                out=str(out / name),
+            )
+        )
+    return rows, results
+
+
+def figure_panels(results: dict[str, SearchResult], cfg: DemoConfig) -> list[tuple[str, list]]:
+    """Two panels on the same unseen starts (the first held-out start of each corner, 3 each):
+    each corner's own program, and the one program searched for all corners."""
+    layout = load_arena().layout
+    env = ArenaEnv(obs_mode="vector")
+    hc = EvalConfig(per_corner=3, seed=cfg.seed + 1_000_000, mode=cfg.fitness.mode)
+    pairs = corner_starts(layout, hc)
+
+    def episode(program, goal, start) -> dict:
+        t = rollout(program, env, goal=goal, start=start, mode=cfg.fitness.mode)
+        return {"poses": t.poses, "goal": goal, "success": t.success}
+
+    own = {tuple(r.config.goals[0]): r.program for n, r in results.items() if n != "all_corners"}
+    panels = []
+    if own:
+        eps = [episode(own[g], g, s) for g, s in pairs if g in own]
+        panels.append(("each corner's own program, unseen starts", eps))
+    if "all_corners" in results:
+        prog = results["all_corners"].program
+        eps = [episode(prog, g, s) for g, s in pairs]
+        panels.append(("one program for all corners, the same starts", eps))
+    return panels
+
+
+def rows_json(rows: list[DemoRow], cfg: DemoConfig) -> dict[str, Any]:
+    return {"schema_version": 1, "config": asdict(cfg), "searches": [asdict(r) for r in rows]}
+
+
+@dataclass(frozen=True)
+class QuickTrainConfig:
+    """``leaps-mj demo --train``: the whole pipeline from scratch at sizes that take ~2 minutes
+    (a VAE and meta-controller far weaker than the shipped ones, to watch it work)."""
+
+    programs: int = 3000
+    max_tokens: int = 40
+    epochs: int = 3
+    latent_dim: int = 32
+    hidden_dim: int = 64
+    ppo_episodes: int = 2048
+    seed: int = 0
+
+
+def train_quick(out: Path, cfg: QuickTrainConfig, progress: bool = True):
+    """Dataset -> VAE -> meta-controller under ``out``; returns (vae, meta-controller, sources)."""
+    from leaps_mj.dsl.dataset import DatasetConfig, write_dataset
+    from leaps_mj.dsl.sampler import SamplerConfig
+    from leaps_mj.search.ppo import PPOConfig, load_meta_controller, train_ppo
+    from leaps_mj.vae.checkpoint import load_vae
+    from leaps_mj.vae.model import VAEConfig
+    from leaps_mj.vae.train import TrainConfig, train
+
+    data, vae_dir, ppo_dir = out / "data", out / "vae", out / "ppo"
+    sampler = SamplerConfig(min_tokens=4, max_tokens=cfg.max_tokens)
+    write_dataset(data, DatasetConfig(n=cfg.programs, seed=cfg.seed, sampler=sampler), progress)
+    model = VAEConfig(
+        latent_dim=cfg.latent_dim, hidden_dim=cfg.hidden_dim, max_tokens=cfg.max_tokens
+    )
+    train(
+        data,
+        vae_dir,
+        model,
+        TrainConfig(epochs=cfg.epochs, seed=cfg.seed, prior_samples=200, eval_programs=200),
+        resume=(vae_dir / "checkpoint.pt").exists(),
+        progress=progress,
+    )
+    vae = load_vae(vae_dir / "checkpoint.pt")
+    ppo_cfg = PPOConfig(seed=cfg.seed, timesteps=cfg.ppo_episodes)
+    train_ppo(
+        vae,
+        ppo_dir,
+        ppo_cfg,
+        vae_path=str(vae_dir / "checkpoint.pt"),
+        resume=(ppo_dir / "checkpoint.zip").exists(),
+        progress=progress,
+    )
+    mc = load_meta_controller(ppo_dir, vae)
+    return vae, mc, {"vae": str(vae_dir / "checkpoint.pt"), "meta_controller": str(ppo_dir)}

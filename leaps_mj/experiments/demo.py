@@ -155,16 +155,20 @@ def rows_json(rows: list[DemoRow], cfg: DemoConfig) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class QuickTrainConfig:
-    """``leaps-mj demo --train``: the whole pipeline from scratch at sizes that take ~2 minutes
-    (a VAE and meta-controller far weaker than the shipped ones, to watch it work)."""
+    """``leaps-mj demo --train``: the whole pipeline from scratch at sizes that take about a
+    minute (a VAE and meta-controller far weaker than the shipped ones, to watch it work)."""
 
-    programs: int = 3000
+    programs: int = 5000
     max_tokens: int = 40
-    epochs: int = 3
+    epochs: int = 5
     latent_dim: int = 32
     hidden_dim: int = 64
-    ppo_episodes: int = 2048
+    ppo_episodes: int = 4096
     seed: int = 0
+    threads: int = 1
+    """torch threads for the VAE. Measured: one epoch took 3.4 s with 1 thread and 126 s with 2
+    while another process held one of the two cores (OpenMP threads spin-waiting on each
+    other); 1 is safe everywhere."""
 
 
 def train_quick(out: Path, cfg: QuickTrainConfig, progress: bool = True):
@@ -186,7 +190,13 @@ def train_quick(out: Path, cfg: QuickTrainConfig, progress: bool = True):
         data,
         vae_dir,
         model,
-        TrainConfig(epochs=cfg.epochs, seed=cfg.seed, prior_samples=200, eval_programs=200),
+        TrainConfig(
+            epochs=cfg.epochs,
+            seed=cfg.seed,
+            prior_samples=200,
+            eval_programs=200,
+            num_threads=cfg.threads,
+        ),
         resume=(vae_dir / "checkpoint.pt").exists(),
         progress=progress,
     )

@@ -992,6 +992,70 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- validate / report ------------------------------------------------------------------------
+
+
+def _add_validate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, metavar="DIR", help="sweep directory (resumable)")
+    p.add_argument("--preset", choices=("quick", "full"), default="quick")
+    p.add_argument("--vaes", type=_int_in(1, 1000), default=None)
+    p.add_argument("--ppos", type=_int_in(1, 1000), default=None)
+    p.add_argument("--cems", type=_int_in(1, 1000), default=None)
+    p.add_argument("--goal", choices=("random", "all"), default=None)
+    p.add_argument("--seed", type=_seed, default=None)
+    p.add_argument("--workers", type=_int_in(1, 256), default=os.cpu_count() or 1)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from leaps_mj.experiments.report import table_md, write_report
+    from leaps_mj.experiments.validate import PRESETS, plan, run_sweep
+
+    _check_writable_dir(Path(args.out), UsageError)
+    over = {k: getattr(args, k) for k in ("vaes", "ppos", "cems", "goal", "seed")}
+    cfg = replace(PRESETS[args.preset], **{k: v for k, v in over.items() if v is not None})
+    total = len(plan(cfg))
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="unit", desc="sweep", file=sys.stderr)
+
+    def on_change(done: int, running: int, failed: int, total: int) -> None:
+        if bar is not None:
+            bar.n = done
+            bar.set_postfix(running=running, failed=failed)
+            bar.refresh()
+
+    summary = run_sweep(Path(args.out), cfg, args.workers, on_change)
+    if bar is not None:
+        bar.close()
+    table = write_report(Path(args.out))
+    print(table_md(table))
+    print(f"{summary.done}/{total} units ok, {summary.seconds:.0f}s this run")
+    for unit, error in summary.failed:
+        print(f"failed: {unit}: {_one_line(error, 200)}")
+    for unit in summary.skipped:
+        print(f"not run (a unit it needs failed): {unit}")
+    return 0
+
+
+def _add_report(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dir", help="a sweep directory (leaps-mj validate --out)")
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from leaps_mj.experiments.report import table_md, write_report
+    from leaps_mj.experiments.validate import RESULTS
+
+    if not (Path(args.dir) / RESULTS).is_file():
+        raise UsageError(f"{args.dir}: no {RESULTS} (run leaps-mj validate --out {args.dir})")
+    print(table_md(write_report(Path(args.dir))))
+    return 0
+
+
 # --- registry (name -> help, add-arguments, run); stages add their commands below ---------------
 
 Command = tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
@@ -1025,6 +1089,12 @@ COMMANDS: dict[str, Command] = {
         _add_demo,
         _cmd_demo,
     ),
+    "validate": (
+        "the validation sweep: VAEs x meta-controllers x searches, resumable",
+        _add_validate,
+        _cmd_validate,
+    ),
+    "report": ("rebuild a sweep's table and figures from its results", _add_report, _cmd_report),
 }
 
 

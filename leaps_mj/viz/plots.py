@@ -138,3 +138,44 @@ def trajectories(
     ]
     fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False)
     return _save(fig, path)
+
+
+def vae_losses(histories: dict[str, Sequence[dict]], path: str | Path) -> Path:
+    """Per VAE, the training losses by epoch: total, token, param and KL (one panel each)."""
+    parts = ("loss/total", "loss/token", "loss/param", "loss/kl")
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.2))
+    for name, history in sorted(histories.items()):
+        epochs = [h["epoch"] for h in history]
+        for ax, part in zip(axes, parts, strict=True):
+            ax.plot(epochs, [h[part] for h in history], marker="o", ms=3, label=name)
+    for ax, part in zip(axes, parts, strict=True):
+        ax.set_title(part, fontsize=9)
+        ax.set_xlabel("epoch")
+    axes[0].legend(fontsize=7)
+    return _save(fig, path)
+
+
+def cem_curves(curves: dict[str, Sequence[dict]], path: str | Path) -> Path:
+    """Every search's best-so-far fitness against program episodes (thin lines), and the mean
+    over searches by iteration with a 95% confidence interval."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for curve in curves.values():
+        left.plot([c["evaluations"] for c in curve], [c["best_fitness"] for c in curve], lw=0.8)
+    left.set_xlabel("program episodes")
+    left.set_ylabel("best fitness so far")
+    left.set_title(f"{len(curves)} searches", fontsize=9)
+    n = max((len(c) for c in curves.values()), default=0)
+    if n:
+        # A search that stopped early keeps its last best for the later iterations.
+        best = np.array(
+            [[c[min(i, len(c) - 1)]["best_fitness"] for i in range(n)] for c in curves.values()]
+        )
+        mean = best.mean(0)
+        half = 1.96 * best.std(0, ddof=1) / np.sqrt(len(best)) if len(best) > 1 else 0 * mean
+        it = np.arange(1, n + 1)
+        right.plot(it, mean, color="C0")
+        right.fill_between(it, mean - half, mean + half, color="C0", alpha=0.25, label="95% CI")
+        right.legend(fontsize=8)
+    right.set_xlabel("iteration")
+    right.set_title("best fitness, mean over searches", fontsize=9)
+    return _save(fig, path)

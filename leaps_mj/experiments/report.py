@@ -1,0 +1,128 @@
+"""The sweep's report, rebuilt from ``results.jsonl`` alone: table.md, table.csv and figures."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from leaps_mj.atomic import write_text
+from leaps_mj.experiments.validate import RESULTS, read_results
+
+COLUMNS = (
+    ("vae", "VAE"),
+    ("token_loss", "token loss"),
+    ("param_mse", "param MSE"),
+    ("token_acc", "token acc"),
+    ("program_acc", "program acc"),
+    ("cem_return_mean", "CEM return"),
+    ("cem_return_std", "+-"),
+    ("cem_return_best", "best CEM return"),
+    ("heldout_success", "held-out success"),
+    ("return_fraction", "return / bound"),
+    ("tokens", "program tokens"),
+    ("searches", "searches"),
+)
+
+REFERENCE_NOTE = (
+    "Not like-for-like with the reference's table: its CEM return was each search's return from "
+    "one start, ours is the best program's mean return on its training starts (64 per corner); "
+    "its losses are in its own units, ours are the last epoch's training losses (token "
+    "cross-entropy per token, parameter MSE in units of each range); held-out success is judged "
+    "on unseen starts, which the reference did not report."
+)
+
+
+@dataclass
+class VaeRow:
+    vae: str
+    token_loss: float
+    param_mse: float
+    token_acc: float
+    program_acc: float
+    cem_return_mean: float
+    cem_return_std: float
+    cem_return_best: float
+    heldout_success: float
+    return_fraction: float
+    tokens: float
+    searches: int
+
+
+def rows(lines: list[dict]) -> list[VaeRow]:
+    """One row per VAE, from its own line and the ``ok`` lines of its CEM searches."""
+    ok = {r["unit"]: r for r in lines if r["status"] == "ok"}
+    out = []
+    for unit, r in sorted(ok.items()):
+        if r["kind"] != "vae":
+            continue
+        last = r["outputs"]["history"][-1]
+        cems = [
+            c["outputs"] for u, c in ok.items() if c["kind"] == "cem" and u.startswith(unit + "/")
+        ]
+        returns = np.array([c["fitness"]["mean_return"] for c in cems], float)
+        nan = math.nan
+        out.append(
+            VaeRow(
+                vae=unit,
+                token_loss=last["loss/token"],
+                param_mse=last["loss/param"],
+                token_acc=r["outputs"]["test"]["token_acc"],
+                program_acc=r["outputs"]["test"]["program_acc"],
+                cem_return_mean=float(returns.mean()) if len(cems) else nan,
+                cem_return_std=float(returns.std()) if len(cems) else nan,
+                cem_return_best=float(returns.max()) if len(cems) else nan,
+                heldout_success=float(np.mean([c["heldout"]["success_rate"] for c in cems]))
+                if cems
+                else nan,
+                return_fraction=float(np.mean([c["heldout"]["mean_return_fraction"] for c in cems]))
+                if cems
+                else nan,
+                tokens=float(np.mean([c["length"]["tokens"] for c in cems])) if cems else nan,
+                searches=len(cems),
+            )
+        )
+    return out
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "-" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+def table_md(table: list[VaeRow]) -> str:
+    head = "| " + " | ".join(title for _, title in COLUMNS) + " |"
+    rule = "|" + "---|" * len(COLUMNS)
+    body = ["| " + " | ".join(_fmt(getattr(r, k)) for k, _ in COLUMNS) + " |" for r in table]
+    return "\n".join([head, rule, *body, "", REFERENCE_NOTE, ""])
+
+
+def table_csv(table: list[VaeRow]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([k for k, _ in COLUMNS])
+    for r in table:
+        w.writerow([getattr(r, k) for k, _ in COLUMNS])
+    return buf.getvalue()
+
+
+def write_report(out: Path) -> list[VaeRow]:
+    """Rebuilds ``table.md``, ``table.csv``, ``vae_losses.png`` and ``cem_curves.png`` in ``out``
+    from ``out/results.jsonl``."""
+    from leaps_mj.viz import plots
+
+    lines = read_results(out / RESULTS)
+    table = rows(lines)
+    write_text(out / "table.md", table_md(table))
+    write_text(out / "table.csv", table_csv(table))
+    ok = [r for r in lines if r["status"] == "ok"]
+    histories = {r["unit"]: r["outputs"]["history"] for r in ok if r["kind"] == "vae"}
+    curves = {r["unit"]: r["outputs"]["curve"] for r in ok if r["kind"] == "cem"}
+    plots.vae_losses(histories, out / "vae_losses.png")
+    plots.cem_curves(curves, out / "cem_curves.png")
+    return table

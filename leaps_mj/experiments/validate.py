@@ -1,0 +1,449 @@
+"""The validation sweep: datasets -> VAEs -> PPO meta-controllers -> CEM searches, resumable.
+
+Units of work are pure functions of their config and their inputs' bytes (``run_unit``); they
+know nothing of where they run. The driver alone writes the sweep directory: each finished unit
+appends one JSON line to ``results.jsonl`` (written whole, fsync'd) and its files under
+``units/<unit>/``. Rerunning the same command skips units already ``ok``, retries failed ones,
+and cuts a torn last line left by a crash. The backend (a local process pool) is chosen in one
+place, ``_executor``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from leaps_mj.atomic import write_text
+from leaps_mj.errors import UserError
+
+SCHEMA_VERSION = 1
+RESULTS = "results.jsonl"
+SWEEP = "sweep.json"
+HELDOUT_SEED = 1_000_000
+"""Every found program is judged on the same held-out starts: this eval seed, its corner."""
+
+
+class SweepMismatch(UserError):
+    """The sweep directory was made with another config (the message names the field)."""
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """The sweep's structure and the size of each unit."""
+
+    vaes: int = 5
+    ppos: int = 5
+    """Meta-controllers per VAE."""
+    cems: int = 10
+    """Searches per meta-controller."""
+    seed: int = 0
+    programs: int = 50_000
+    """Dataset size (one dataset for every VAE)."""
+    max_tokens: int = 64
+    vae_epochs: int = 10
+    latent_dim: int = 64
+    hidden_dim: int = 128
+    ppo_timesteps: int = 20_000
+    ppo_n_steps: int = 64
+    cem_budget: int = 50_000
+    """Program episodes per search (the search's default)."""
+    cem_iterations: int = 40
+    train_per_corner: int = 64
+    heldout_per_corner: int = 250
+    goal: str = "random"
+    """``random``: one corner drawn per search (the reference); ``all``: every corner at once."""
+
+    def __post_init__(self) -> None:
+        for name in ("vaes", "ppos", "cems", "programs", "vae_epochs", "ppo_timesteps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if self.goal not in ("random", "all"):
+            raise ValueError(f"goal must be 'random' or 'all', got {self.goal!r}")
+
+
+PRESETS: dict[str, SweepConfig] = {
+    # 2 x 2 x 2 at tiny sizes: the whole path in about a minute on 2 cores (the tests use it).
+    "quick": SweepConfig(
+        vaes=2,
+        ppos=2,
+        cems=2,
+        programs=300,
+        max_tokens=24,
+        vae_epochs=1,
+        latent_dim=8,
+        hidden_dim=32,
+        ppo_timesteps=64,
+        ppo_n_steps=8,
+        cem_budget=150,
+        cem_iterations=2,
+        train_per_corner=2,
+        heldout_per_corner=5,
+    ),
+    # The reference's 5 x 5 x 10 structure at the search's default sizes.
+    "full": SweepConfig(),
+}
+
+
+@dataclass(frozen=True)
+class Unit:
+    id: str
+    kind: str  # dataset, vae, ppo, cem
+    config: dict[str, Any]
+    deps: tuple[str, ...] = ()
+
+
+def plan(cfg: SweepConfig) -> list[Unit]:
+    """Every unit of the sweep, dependencies before dependants."""
+    units = [
+        Unit(
+            "dataset",
+            "dataset",
+            {"n": cfg.programs, "seed": cfg.seed, "max_tokens": cfg.max_tokens},
+        )
+    ]
+    corners = [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]
+    for i in range(cfg.vaes):
+        vae_id = f"vae{i}"
+        units.append(
+            Unit(
+                vae_id,
+                "vae",
+                {
+                    "seed": cfg.seed * 1000 + i,
+                    "epochs": cfg.vae_epochs,
+                    "latent_dim": cfg.latent_dim,
+                    "hidden_dim": cfg.hidden_dim,
+                    "max_tokens": cfg.max_tokens,
+                },
+                ("dataset",),
+            )
+        )
+        for j in range(cfg.ppos):
+            ppo_id = f"{vae_id}/ppo{j}"
+            units.append(
+                Unit(
+                    ppo_id,
+                    "ppo",
+                    {
+                        "seed": cfg.seed * 1000 + 10 * i + j,
+                        "timesteps": cfg.ppo_timesteps,
+                        "n_steps": cfg.ppo_n_steps,
+                    },
+                    (vae_id,),
+                )
+            )
+            for k in range(cfg.cems):
+                rng = np.random.default_rng([cfg.seed, i, j, k, 0xC0])
+                goals = corners if cfg.goal == "all" else [corners[int(rng.integers(4))]]
+                units.append(
+                    Unit(
+                        f"{ppo_id}/cem{k}",
+                        "cem",
+                        {
+                            "seed": cfg.seed * 1000 + 100 * i + 10 * j + k,
+                            "goals": [list(g) for g in goals],
+                            "budget": cfg.cem_budget,
+                            "iterations": cfg.cem_iterations,
+                            "train_per_corner": cfg.train_per_corner,
+                            "heldout_per_corner": cfg.heldout_per_corner,
+                        },
+                        (vae_id, ppo_id),
+                    )
+                )
+    return units
+
+
+# --- units (run in workers: inputs and outputs are bytes and JSON, no shared filesystem) --------
+
+
+FAIL_UNITS = "LEAPS_MJ_FAIL_UNITS"
+"""Environment variable: comma-separated unit ids that raise instead of running, to exercise the
+sweep's failure path (tests, drills)."""
+
+
+class InjectedFailure(RuntimeError):
+    """Raised by a unit named in LEAPS_MJ_FAIL_UNITS."""
+
+
+def run_unit(
+    kind: str, config: dict[str, Any], inputs: dict[str, bytes], unit_id: str = ""
+) -> dict[str, Any]:
+    """Runs one unit; returns ``{"outputs": JSON-able, "files": {name: bytes}}``."""
+    import torch
+
+    if unit_id and unit_id in os.environ.get(FAIL_UNITS, "").split(","):
+        raise InjectedFailure(f"{unit_id}: failure injected through {FAIL_UNITS}")
+
+    torch.set_num_threads(1)  # one core per worker: workers scale instead of fighting
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for name, data in inputs.items():
+            (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / name).write_bytes(data)
+        return {"dataset": _dataset, "vae": _vae, "ppo": _ppo, "cem": _cem}[kind](config, tmp)
+
+
+def _files(folder: Path, prefix: str = "") -> dict[str, bytes]:
+    return {prefix + p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def _dataset(c: dict, tmp: Path) -> dict:
+    from leaps_mj.dsl.dataset import DatasetConfig, write_dataset
+    from leaps_mj.dsl.sampler import SamplerConfig
+
+    sampler = SamplerConfig(min_tokens=min(10, c["max_tokens"]), max_tokens=c["max_tokens"])
+    stats = write_dataset(tmp / "data", DatasetConfig(n=c["n"], seed=c["seed"], sampler=sampler))
+    return {"outputs": {"programs": stats["all"]["programs"]}, "files": _files(tmp / "data")}
+
+
+def _vae(c: dict, tmp: Path) -> dict:
+    from leaps_mj.dsl.dataset import read_split
+    from leaps_mj.vae.checkpoint import export_weights, load_vae
+    from leaps_mj.vae.evaluate import evaluate
+    from leaps_mj.vae.model import VAEConfig
+    from leaps_mj.vae.train import TrainConfig, train
+
+    data = tmp / "dataset"
+    model = VAEConfig(
+        latent_dim=c["latent_dim"], hidden_dim=c["hidden_dim"], max_tokens=c["max_tokens"]
+    )
+    result = train(
+        data,
+        tmp / "run",
+        model,
+        TrainConfig(epochs=c["epochs"], seed=c["seed"], num_threads=1),
+        progress=False,
+    )
+    export_weights(tmp / "run" / "checkpoint.pt", tmp / "vae.pt")
+    vae = load_vae(tmp / "vae.pt")
+    test = evaluate(vae, read_split(data, "test"), rng=np.random.default_rng(c["seed"]))
+    history = [json.loads(x) for x in (tmp / "run" / "metrics.jsonl").read_text().splitlines()]
+    return {
+        "outputs": {"history": history, "test": test.to_dict(), "seconds": result.seconds},
+        "files": {"vae.pt": (tmp / "vae.pt").read_bytes()},
+    }
+
+
+def _ppo(c: dict, tmp: Path) -> dict:
+    from leaps_mj.search.ppo import PPOConfig, train_ppo
+    from leaps_mj.vae.checkpoint import load_vae
+
+    vae = load_vae(tmp / "vae.pt")
+    n_envs = PPOConfig.n_envs
+    cfg = PPOConfig(
+        seed=c["seed"],
+        timesteps=c["timesteps"],
+        n_steps=c["n_steps"],
+        batch_size=min(PPOConfig.batch_size, c["n_steps"] * n_envs),  # a factor of the rollout
+    )
+    run = train_ppo(vae, tmp / "ppo", cfg, vae_path="vae.pt", progress=False)
+    curve = run.card["curve"]
+    return {
+        "outputs": {"curve": curve, "seconds": run.card["seconds"]},
+        "files": {
+            "checkpoint.zip": (tmp / "ppo" / "checkpoint.zip").read_bytes(),
+            "card.json": (tmp / "ppo" / "card.json").read_bytes(),
+        },
+    }
+
+
+def _cem(c: dict, tmp: Path) -> dict:
+    from leaps_mj.dsl.printer import to_text
+    from leaps_mj.search.cem import CEMConfig
+    from leaps_mj.search.evaluate import EvalConfig, evaluate
+    from leaps_mj.search.fitness import FitnessConfig
+    from leaps_mj.search.ppo import load_meta_controller
+    from leaps_mj.search.search import SearchConfig, length, run_search
+    from leaps_mj.vae.checkpoint import load_vae
+
+    vae = load_vae(tmp / "vae.pt")
+    ppo_dir = tmp / "ppo"
+    ppo_dir.mkdir(exist_ok=True)
+    for name in ("checkpoint.zip", "card.json"):
+        (tmp / name).replace(ppo_dir / name)
+    mc = load_meta_controller(ppo_dir, vae)
+    goals = tuple(tuple(g) for g in c["goals"])
+    cfg = SearchConfig(
+        goals=goals,
+        seed=c["seed"],
+        cem=CEMConfig(iterations=c["iterations"]),
+        fitness=FitnessConfig(seed=c["seed"], per_corner=c["train_per_corner"]),
+        budget=c["budget"],
+        heldout_per_corner=0,  # judged below on the sweep's common held-out starts
+        workers=1,
+    )
+    result = run_search(vae, cfg, mc)
+    hc = EvalConfig(
+        per_corner=c["heldout_per_corner"], seed=HELDOUT_SEED, mode="cyclic", goals=goals
+    )
+    overall = evaluate(result.program, hc).overall()
+    return {
+        "outputs": {
+            "program": to_text(result.program),
+            "length": length(result.program),
+            "fitness": asdict(result.final.score),
+            "curve": [asdict(i) for i in result.cem.iterations],
+            "evaluations": result.evaluations,
+            "heldout": asdict(overall),
+            "seconds": result.seconds,
+        },
+        "files": {"best.prog": (to_text(result.program) + "\n").encode()},
+    }
+
+
+# --- the driver ----------------------------------------------------------------------------
+
+
+@dataclass
+class SweepSummary:
+    done: int
+    failed: list[tuple[str, str]]
+    skipped: list[str]
+    """Units not run because a unit they depend on failed."""
+    seconds: float
+    lines: list[dict] = field(default_factory=list)
+
+
+def read_results(path: Path) -> list[dict]:
+    """The results file's lines; a torn last line (a crash mid-write) is cut from the file."""
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    good, lines = 0, []
+    for raw in data.splitlines(keepends=True):
+        if not raw.endswith(b"\n"):
+            break
+        try:
+            lines.append(json.loads(raw))
+        except json.JSONDecodeError:
+            break
+        good += len(raw)
+    if good != len(data):
+        with path.open("r+b") as f:
+            f.truncate(good)
+    return lines
+
+
+def _append(path: Path, record: dict) -> None:
+    line = (json.dumps(record) + "\n").encode()
+    with path.open("ab") as f:
+        f.write(line)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _check_sweep_file(out: Path, cfg: SweepConfig) -> None:
+    path = out / SWEEP
+    ours = {"schema_version": SCHEMA_VERSION, "config": asdict(cfg)}
+    if path.exists():
+        try:
+            saved = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise SweepMismatch(f"{path}: not a sweep file ({e})") from None
+        theirs = saved.get("config", {})
+        for key in sorted(set(theirs) | set(ours["config"])):
+            if theirs.get(key) != ours["config"].get(key):
+                raise SweepMismatch(
+                    f"{out}: made with {key}={theirs.get(key)!r}, this command asks for "
+                    f"{key}={ours['config'].get(key)!r}; use another --out"
+                )
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(path, json.dumps(ours, indent=1) + "\n")
+
+
+def _executor(workers: int) -> ProcessPoolExecutor:
+    """The backend: a local pool of spawned processes (no torch state shared with the driver)."""
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+
+
+def _inputs(out: Path, unit: Unit) -> dict[str, bytes]:
+    files = {}
+    for dep in unit.deps:
+        folder = out / "units" / dep
+        prefix = "dataset/" if dep == "dataset" else ""
+        files.update(_files(folder, prefix))
+    return files
+
+
+def run_sweep(
+    out: Path,
+    cfg: SweepConfig,
+    workers: int = 1,
+    on_change: Callable[[int, int, int, int], None] | None = None,
+) -> SweepSummary:
+    """Runs (or resumes) the sweep into ``out``; ``on_change(done, running, failed, total)``."""
+    t0 = time.perf_counter()
+    _check_sweep_file(out, cfg)
+    results_path = out / RESULTS
+    lines = read_results(results_path)
+    ok = {r["unit"] for r in lines if r["status"] == "ok"}
+    units = plan(cfg)
+    by_id = {u.id: u for u in units}
+    failed: dict[str, str] = {}
+    running: dict[Future, Unit] = {}
+
+    def report() -> None:
+        if on_change is not None:
+            on_change(len(ok & set(by_id)), len(running), len(failed), len(units))
+
+    report()
+    with _executor(max(1, workers)) as pool:
+        while True:
+            blocked = {u.id for u in units if any(d in failed for d in u.deps)}
+            ready = [
+                u
+                for u in units
+                if u.id not in ok
+                and u.id not in failed
+                and u.id not in blocked
+                and u not in running.values()
+                and all(d in ok for d in u.deps)
+            ]
+            for u in ready[: max(0, max(1, workers) - len(running))]:
+                running[pool.submit(run_unit, u.kind, u.config, _inputs(out, u), u.id)] = u
+            report()
+            if not running:
+                break
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                u = running.pop(fut)
+                record = {"unit": u.id, "kind": u.kind, "config": u.config, "deps": list(u.deps)}
+                try:
+                    res = fut.result()
+                except Exception as e:  # noqa: BLE001 - a failing unit is recorded, the rest go on
+                    tb = traceback.format_exception(e)
+                    record |= {"status": "failed", "error": "".join(tb)[-2000:]}
+                    failed[u.id] = str(e) or type(e).__name__
+                else:
+                    folder = out / "units" / u.id
+                    folder.mkdir(parents=True, exist_ok=True)
+                    for name, data in res["files"].items():
+                        tmp = folder / f".{name}.tmp"
+                        tmp.write_bytes(data)
+                        os.replace(tmp, folder / name)
+                    record |= {"status": "ok", "outputs": res["outputs"]}
+                    ok.add(u.id)
+                _append(results_path, record)
+            report()
+    blocked = [u.id for u in units if u.id not in ok and u.id not in failed]
+    return SweepSummary(
+        done=len(ok & set(by_id)),
+        failed=sorted(failed.items()),
+        skipped=blocked,
+        seconds=time.perf_counter() - t0,
+        lines=read_results(results_path),
+    )

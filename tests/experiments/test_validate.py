@@ -1,0 +1,129 @@
+"""The validation sweep on the quick preset: end to end, killed and resumed, a torn results line,
+a failing unit, a changed config, and a table that the results file alone rebuilds."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from leaps_mj.cli import main
+from leaps_mj.experiments.report import rows
+from leaps_mj.experiments.validate import PRESETS, RESULTS, plan, read_results
+
+UNITS = {u.id for u in plan(PRESETS["quick"])}
+
+
+def ok_units(out: Path) -> list[str]:
+    return [r["unit"] for r in read_results(out / RESULTS) if r["status"] == "ok"]
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "quick"
+    assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    return out
+
+
+def test_quick_sweep_runs_every_unit_once(sweep):
+    assert len(UNITS) == 15
+    assert sorted(ok_units(sweep)) == sorted(UNITS)
+    for name in ("table.md", "table.csv", "vae_losses.png", "cem_curves.png", "sweep.json"):
+        assert (sweep / name).is_file()
+    assert (sweep / "units" / "vae1" / "ppo0" / "cem1" / "best.prog").is_file()
+
+
+def test_table_numbers_equal_those_recomputed_from_the_results(sweep, capsys):
+    lines = read_results(sweep / RESULTS)
+    by = {r["unit"]: r for r in lines}
+    table = rows(lines)
+    assert [r.vae for r in table] == ["vae0", "vae1"]
+    for r in table:
+        cems = [by[u]["outputs"] for u in by if u.startswith(r.vae + "/") and "cem" in u]
+        returns = [c["fitness"]["mean_return"] for c in cems]
+        assert r.searches == len(cems) == 4
+        assert r.cem_return_mean == pytest.approx(np.mean(returns))
+        assert r.cem_return_best == pytest.approx(max(returns))
+        assert r.heldout_success == pytest.approx(
+            np.mean([c["heldout"]["success_rate"] for c in cems])
+        )
+        assert r.token_loss == by[r.vae]["outputs"]["history"][-1]["loss/token"]
+    csv = (sweep / "table.csv").read_text().splitlines()
+    assert csv[0].startswith("vae,token_loss") and len(csv) == 3
+    # `leaps-mj report` rebuilds the same table from the results file alone.
+    before = (sweep / "table.md").read_text()
+    (sweep / "table.md").unlink()
+    assert main(["report", str(sweep)]) == 0
+    assert (sweep / "table.md").read_text() == before
+    assert not math.isnan(table[0].cem_return_mean)
+
+
+def test_rerun_skips_finished_units_and_a_changed_config_is_refused(sweep, capsys):
+    n = len(read_results(sweep / RESULTS))
+    assert main(["validate", "--out", str(sweep), "--workers", "1", "--no-progress"]) == 0
+    assert len(read_results(sweep / RESULTS)) == n  # nothing ran again
+    capsys.readouterr()
+    assert main(["validate", "--out", str(sweep), "--cems", "3", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "made with cems=2, this command asks for cems=3" in err
+
+
+def test_a_torn_last_line_is_cut_and_its_unit_rerun(sweep, tmp_path):
+    out = tmp_path / "torn"
+    out.mkdir()
+    for name in (RESULTS, "sweep.json"):
+        (out / name).write_bytes((sweep / name).read_bytes())
+    shutil.copytree(sweep / "units", out / "units")
+    lines = (out / RESULTS).read_bytes().splitlines(keepends=True)
+    last = json.loads(lines[-1])
+    (out / RESULTS).write_bytes(b"".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+    assert main(["validate", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    units = ok_units(out)
+    assert sorted(units) == sorted(UNITS) and units.count(last["unit"]) == 1
+    assert units[-1] == last["unit"]
+
+
+def test_a_failing_unit_is_reported_and_the_rest_go_on(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "fail"
+    monkeypatch.setenv("LEAPS_MJ_FAIL_UNITS", "vae0/ppo1")
+    assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "failed: vae0/ppo1: vae0/ppo1: failure injected" in printed
+    assert "not run (a unit it needs failed): vae0/ppo1/cem0" in printed
+    lines = read_results(out / RESULTS)
+    assert [r["unit"] for r in lines if r["status"] == "failed"] == ["vae0/ppo1"]
+    assert len(ok_units(out)) == 15 - 3  # the failed unit and its two searches
+    # A rerun retries it: every unit then has exactly one ok line.
+    monkeypatch.delenv("LEAPS_MJ_FAIL_UNITS")
+    assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    assert sorted(ok_units(out)) == sorted(UNITS)
+
+
+def test_killed_with_sigkill_and_rerun_ends_with_every_unit_once(tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "leaps_mj.cli", "validate", "--out", str(out), "--workers", "2"]
+    p = subprocess.Popen(
+        [*cmd, "--no-progress"],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and len(read_results(out / RESULTS)) < 5:
+        time.sleep(0.2)
+    os.killpg(p.pid, signal.SIGKILL)  # the driver and its workers, mid-run
+    p.wait()
+    done_before = ok_units(out)
+    assert 3 <= len(done_before) < 15
+    assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    units = ok_units(out)
+    assert sorted(units) == sorted(UNITS) and len(units) == len(set(units))

@@ -1003,7 +1003,9 @@ def _add_validate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cems", type=_int_in(1, 1000), default=None)
     p.add_argument("--goal", choices=("random", "all"), default=None)
     p.add_argument("--seed", type=_seed, default=None)
-    p.add_argument("--workers", type=_int_in(1, 256), default=os.cpu_count() or 1)
+    p.add_argument("--workers", type=_int_in(1, 4096), default=os.cpu_count() or 1)
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--address", default=None, help="ray: a running cluster's address")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -1029,7 +1031,16 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             bar.set_postfix(running=running, failed=failed)
             bar.refresh()
 
-    summary = run_sweep(Path(args.out), cfg, args.workers, on_change)
+    if args.backend == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise UsageError(
+                "leaps-mj validate: --backend ray needs Ray: pip install 'leaps_mj[ray]'"
+            )
+    elif args.address:
+        raise UsageError("leaps-mj validate: --address is for --backend ray")
+    summary = run_sweep(Path(args.out), cfg, args.workers, on_change, args.backend, args.address)
     if bar is not None:
         bar.close()
     table = write_report(Path(args.out))

@@ -14,13 +14,15 @@ if [ ! -x .venv/bin/python ]; then
   echo "setting up .venv with $("$PYTHON" --version)"
   "$PYTHON" -m venv .venv
 fi
+# Extras to install: dev (tests, lint, build) by default; scripts/test.sh adds ray.
+EXTRAS=${EXTRAS:-dev}
 stamp=.venv/.leaps_mj-installed
-want=$(cat pyproject.toml | sha256sum | cut -d' ' -f1)
+want=$( (cat pyproject.toml; echo "$EXTRAS") | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install --quiet --upgrade pip
   # The CPU build of torch first, so nothing below pulls a multi-GB CUDA build.
   .venv/bin/python -m pip install --quiet "torch==2.13.0"
-  .venv/bin/python -m pip install --quiet -e ".[dev]"
+  .venv/bin/python -m pip install --quiet -e ".[$EXTRAS]"
   echo "$want" > "$stamp"
 fi
 export PATH="$PWD/.venv/bin:$PATH"

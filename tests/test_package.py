@@ -24,9 +24,18 @@ def _normalise(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
+def _names(requirements: list[str]) -> set[str]:
+    return {_normalise(re.split(r"[<>=!~\[; ]", d, maxsplit=1)[0]) for d in requirements}
+
+
+def _project() -> dict:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+
 def declared() -> set[str]:
-    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    return {_normalise(re.split(r"[<>=!~\[; ]", d, maxsplit=1)[0]) for d in project["dependencies"]}
+    """The dependencies, plus the extras that package code imports for an optional feature."""
+    project = _project()
+    return _names(project["dependencies"]) | _names(project["optional-dependencies"]["ray"])
 
 
 def imported_modules() -> set[str]:
@@ -55,3 +64,10 @@ def test_every_import_is_declared_and_every_declaration_is_used():
     assert undeclared == set(), "imported but not declared in pyproject.toml"
     assert declared() - used - plugins == set(), "declared but nothing imports or loads it"
     assert plugins <= declared()
+
+
+def test_optional_features_are_extras_not_dependencies():
+    """Ray serves only `leaps-mj validate --backend ray`: an extra, imported inside it."""
+    project = _project()
+    assert "ray" not in _names(project["dependencies"])
+    assert "ray" in _names(project["optional-dependencies"]["ray"])

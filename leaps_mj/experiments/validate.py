@@ -5,7 +5,8 @@ know nothing of where they run. The driver alone writes the sweep directory: eac
 appends one JSON line to ``results.jsonl`` (written whole, fsync'd) and its files under
 ``units/<unit>/``. Rerunning the same command skips units already ``ok``, retries failed ones,
 and cuts a torn last line left by a crash. The backend (a local process pool) is chosen in one
-place, ``_executor``.
+place, ``_executor``: a local process pool, or Ray (``ray.init()`` starts a local instance;
+an address joins a cluster, which needs no shared filesystem).
 """
 
 from __future__ import annotations
@@ -365,8 +366,45 @@ def _check_sweep_file(out: Path, cfg: SweepConfig) -> None:
     write_text(path, json.dumps(ours, indent=1) + "\n")
 
 
-def _executor(workers: int) -> ProcessPoolExecutor:
-    """The backend: a local pool of spawned processes (no torch state shared with the driver)."""
+BACKENDS = ("local", "ray")
+
+
+class _RayPool:
+    """The same ``run_unit`` as a Ray task (one CPU each); ``submit`` gives concurrent.futures
+    futures, so the driver loop is the backend's only contact. ``address``: join a running
+    cluster; else a local instance with ``workers`` CPUs is started (and stopped after)."""
+
+    def __init__(self, workers: int, address: str | None):
+        import ray
+
+        env = {k: os.environ[k] for k in (FAIL_UNITS,) if k in os.environ}
+        self._ray = ray
+        self._started = not ray.is_initialized()
+        if self._started:
+            kwargs: dict[str, Any] = {"runtime_env": {"env_vars": env}, "log_to_driver": False}
+            if address:
+                ray.init(address=address, **kwargs)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, **kwargs)
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(run_unit)
+
+    def submit(self, fn, *args) -> Future:
+        assert fn is run_unit
+        return self._remote.remote(*args).future()
+
+    def __enter__(self) -> _RayPool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._started:
+            self._ray.shutdown()
+
+
+def _executor(backend: str, workers: int, address: str | None = None):
+    """The one place the backend is chosen: a local pool of spawned processes (no torch state
+    shared with the driver), or Ray."""
+    if backend == "ray":
+        return _RayPool(workers, address)
     return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
 
 
@@ -384,8 +422,16 @@ def run_sweep(
     cfg: SweepConfig,
     workers: int = 1,
     on_change: Callable[[int, int, int, int], None] | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> SweepSummary:
-    """Runs (or resumes) the sweep into ``out``; ``on_change(done, running, failed, total)``."""
+    """Runs (or resumes) the sweep into ``out``; ``on_change(done, running, failed, total)``.
+
+    ``workers`` units run at once (each on one core); with ``backend="ray"`` and ``address``,
+    on a cluster, whose workers send results and files back: only this process writes ``out``.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     t0 = time.perf_counter()
     _check_sweep_file(out, cfg)
     results_path = out / RESULTS
@@ -401,7 +447,7 @@ def run_sweep(
             on_change(len(ok & set(by_id)), len(running), len(failed), len(units))
 
     report()
-    with _executor(max(1, workers)) as pool:
+    with _executor(backend, max(1, workers), address) as pool:
         while True:
             blocked = {u.id for u in units if any(d in failed for d in u.deps)}
             ready = [

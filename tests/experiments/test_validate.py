@@ -127,3 +127,15 @@ def test_killed_with_sigkill_and_rerun_ends_with_every_unit_once(tmp_path):
     assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
     units = ok_units(out)
     assert sorted(units) == sorted(UNITS) and len(units) == len(set(units))
+
+
+def test_the_quick_preset_through_a_real_local_ray_instance(sweep, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    argv = ["validate", "--out", str(out), "--backend", "ray", "--workers", "2", "--no-progress"]
+    assert main(argv) == 0
+    assert sorted(ok_units(out)) == sorted(UNITS)
+    # The same units, seeds and configs give the same programs as the local backend.
+    for unit in ("vae0/ppo0/cem0", "vae1/ppo1/cem1"):
+        local = (sweep / "units" / unit / "best.prog").read_text()
+        assert (out / "units" / unit / "best.prog").read_text() == local

@@ -1,1 +1,1 @@
-"""Experiments that compose the stages: a search's outputs on disk, the demo."""
+"""Experiments that compose the stages: a search's files, the demo, the validation sweep."""

@@ -362,6 +362,10 @@ def _check_sweep_file(out: Path, cfg: SweepConfig) -> None:
                     f"{key}={ours['config'].get(key)!r}; use another --out"
                 )
         return
+    if out.is_dir() and any(out.iterdir()):
+        raise SweepMismatch(
+            f"{out}: exists and is not a sweep directory (no {SWEEP}); use another --out"
+        )
     out.mkdir(parents=True, exist_ok=True)
     write_text(path, json.dumps(ours, indent=1) + "\n")
 

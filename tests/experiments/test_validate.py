@@ -75,6 +75,8 @@ def test_rerun_skips_finished_units_and_a_changed_config_is_refused(sweep, capsy
     assert main(["validate", "--out", str(sweep), "--cems", "3", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert "made with cems=2, this command asks for cems=3" in err
+    assert main(["validate", "--out", str(sweep / "units"), "--no-progress"]) == 2
+    assert "exists and is not a sweep directory" in capsys.readouterr().err
 
 
 def test_a_torn_last_line_is_cut_and_its_unit_rerun(sweep, tmp_path):

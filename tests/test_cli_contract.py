@@ -148,8 +148,8 @@ def test_strict_parser_messages(tmp_path, capsys, text, message):
         (["baseline", "random", "--goal", "1,1", "--out", "o", "--budget", "0"], "--budget"),
     ],
 )
-def test_bad_values_are_refused_before_any_work(tmp_path, capsys, argv, option):
-    os.chdir(tmp_path)
+def test_bad_values_are_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, option):
+    monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
     assert f"argument {option}: " in one_line_error(capsys)
     assert files_under(tmp_path) == set()

@@ -1110,7 +1110,12 @@ COMMANDS: dict[str, Command] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="leaps-mj", description=__doc__)
+    parser = _Parser(
+        prog="leaps-mj",
+        description="Programmatic control policies on a MuJoCo arena: write, check, run, explain "
+        "and evaluate programs; train the VAE and meta-controller; search for programs.",
+        epilog="Bad input exits 2 with one line; Ctrl-C exits 130. 'leaps-mj COMMAND -h' for more.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (help_text, add, _) in COMMANDS.items():
         add(sub.add_parser(name, help=help_text, description=help_text))

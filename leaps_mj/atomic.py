@@ -7,6 +7,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
+from leaps_mj.errors import UserError
+
 
 def write_text(path: str | Path, text: str) -> Path:
     """Writes ``text`` (UTF-8, ``\\n`` line ends) to ``path`` atomically."""
@@ -38,6 +40,9 @@ def staged(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
     that writes several files leaves all of them or none.
     """
     finals = [Path(p) for p in paths]
+    for p in finals:  # before any work: a folder where a file goes is the caller's input
+        if p.is_dir():
+            raise UserError(f"{p}: is a directory; cannot write a file there")
     tmps = [partial_name(p) for p in finals]
     created: list[Path] = []  # folders made here, removed again (when empty) on failure
     for folder in dict.fromkeys(p.parent for p in finals):
@@ -55,6 +60,10 @@ def staged(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
             with suppress(OSError):  # not empty: something else wrote there
                 d.rmdir()
         raise
-    for t, p in zip(tmps, finals, strict=True):
-        if t.exists():
-            os.replace(t, p)
+    try:
+        for t, p in zip(tmps, finals, strict=True):
+            if t.exists():
+                os.replace(t, p)
+    finally:
+        for t in tmps:  # after a failed rename: no temporary stays behind
+            t.unlink(missing_ok=True)

@@ -248,6 +248,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
             for i in range(args.episodes)
         ]
     outputs = videos + ([Path(args.rrd)] if args.rrd else [])
+    for path in outputs:  # PATH_2, PATH_3, ... too, before any episode runs
+        if path.is_dir():
+            raise UsageError(f"leaps-mj run: {path}: is a directory; cannot write a file there")
     trajs = []
     for i in range(args.episodes):
         trajs.append(
@@ -1144,10 +1147,13 @@ def main(argv: list[str] | None = None) -> int:
         _drop_stdout()
         return 0
     except OSError as e:
+        where = f" {e.filename}" if e.filename else " (stdout)"
+        if e.errno in (errno.EACCES, errno.EPERM, errno.EROFS):  # a place the user named
+            print(f"{name}: cannot write{where}: {e.strerror}", file=sys.stderr)
+            return EXIT_USAGE
         if e.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
             raise
         _drop_stdout()
-        where = f" {e.filename}" if e.filename else " (stdout)"
         print(f"{name}: cannot write{where}: {e.strerror}", file=sys.stderr)
         return 1
 

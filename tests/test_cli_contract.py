@@ -429,3 +429,41 @@ def test_a_program_longer_than_the_model_reads_is_named(data, tmp_path, capsys):
         line.startswith(f"{data / 'train.txt'}:") and "more than the model's max_tokens 5" in line
     )
     assert not run.exists()
+
+
+def test_a_rezipped_policy_with_bad_weights_is_named(tmp_path, capsys):
+    """A whole zip (CRCs fine) whose policy.pth torch refuses: the loader's own failure."""
+    from leaps_mj.search.ppo import shipped_meta_controller_path
+
+    good = shipped_meta_controller_path()
+    bad = tmp_path / "m.zip"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for name in src.namelist():
+            dst.writestr(name, b"garbage" if name == "policy.pth" else src.read(name))
+    (tmp_path / "m.json").write_bytes(good.with_suffix(".json").read_bytes())
+    assert main(["search", "--goal", "1,1", "--out", str(tmp_path / "o"), "--ppo", str(bad)]) == 2
+    assert f"{bad}: not a meta-controller" in one_line_error(capsys)
+    argv = ["baseline", "ppo-neural", "--goal", "1,1", "--out", str(tmp_path / "o")]
+    assert main([*argv, "--policy", str(bad)]) == 2
+    assert "not a stable-baselines3 PPO policy" in one_line_error(capsys)
+
+
+def test_a_folder_in_the_way_of_a_later_episodes_video(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "v_2.png").mkdir()
+    assert main(["run", str(SEEK), "--episodes", "2", "--video", "v.png"]) == 2
+    assert (
+        one_line_error(capsys) == "leaps-mj run: v_2.png: is a directory; cannot write a file there"
+    )
+    assert files_under(tmp_path) == {"v_2.png"}
+
+
+def test_a_dataset_directory_follows_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "d"
+        argv = ["dataset", "--n", "10", "--min-tokens", "4", "--max-tokens", "20"]
+        assert main([*argv, "--out", str(out), "--no-progress"]) == 0
+    finally:
+        os.umask(old)
+    assert out.stat().st_mode & 0o777 == 0o755

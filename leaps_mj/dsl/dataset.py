@@ -167,9 +167,10 @@ def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False
         "config": asdict(config),
     }
     out.parent.mkdir(parents=True, exist_ok=True)
-    for stale in out.parent.glob(f".{out.name}.partial-*"):  # left by a killed earlier run
-        shutil.rmtree(stale, ignore_errors=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 would make the dataset private
     old = None
     try:
         for name, part in parts.items():

@@ -116,7 +116,7 @@ def write_report(out: Path) -> list[VaeRow]:
     from ``out/results.jsonl``."""
     from leaps_mj.viz import plots
 
-    lines = read_results(out / RESULTS)
+    lines = read_results(out / RESULTS, repair=False)  # a report never rewrites the results
     table = rows(lines)
     write_text(out / "table.md", table_md(table))
     write_text(out / "table.csv", table_csv(table))

@@ -18,6 +18,7 @@ import time
 import traceback
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -108,6 +109,11 @@ class Unit:
 
 def plan(cfg: SweepConfig) -> list[Unit]:
     """Every unit of the sweep, dependencies before dependants."""
+
+    def seed(*path: int) -> int:
+        """A unit's seed: independent streams for every unit and sweep seed, < 2**31."""
+        return int(np.random.SeedSequence([cfg.seed, *path]).generate_state(1)[0]) % 2**31
+
     units = [
         Unit(
             "dataset",
@@ -123,7 +129,7 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                 vae_id,
                 "vae",
                 {
-                    "seed": cfg.seed * 1000 + i,
+                    "seed": seed(i, 0xFAE),
                     "epochs": cfg.vae_epochs,
                     "latent_dim": cfg.latent_dim,
                     "hidden_dim": cfg.hidden_dim,
@@ -139,7 +145,7 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                     ppo_id,
                     "ppo",
                     {
-                        "seed": cfg.seed * 1000 + 10 * i + j,
+                        "seed": seed(i, j, 0x990),
                         "timesteps": cfg.ppo_timesteps,
                         "n_steps": cfg.ppo_n_steps,
                     },
@@ -154,7 +160,7 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                         f"{ppo_id}/cem{k}",
                         "cem",
                         {
-                            "seed": cfg.seed * 1000 + 100 * i + 10 * j + k,
+                            "seed": seed(i, j, k, 0xCE4),
                             "goals": [list(g) for g in goals],
                             "budget": cfg.cem_budget,
                             "iterations": cfg.cem_iterations,
@@ -318,21 +324,31 @@ class SweepSummary:
     lines: list[dict] = field(default_factory=list)
 
 
-def read_results(path: Path) -> list[dict]:
-    """The results file's lines; a torn last line (a crash mid-write) is cut from the file."""
+def read_results(path: Path, repair: bool = True) -> list[dict]:
+    """The results file's lines. A torn last line (a crash mid-write) is left out and, with
+    ``repair``, cut from the file; a damaged line before the last is an error naming it (it is
+    not a crash's trace, and cutting there would lose the good lines after it).
+
+    Raises:
+        SweepMismatch: a line before the last is not a whole JSON record.
+    """
     if not path.exists():
         return []
     data = path.read_bytes()
+    raws = data.splitlines(keepends=True)
     good, lines = 0, []
-    for raw in data.splitlines(keepends=True):
-        if not raw.endswith(b"\n"):
-            break
+    for n, raw in enumerate(raws, start=1):
         try:
-            lines.append(json.loads(raw))
-        except json.JSONDecodeError:
-            break
+            record = json.loads(raw) if raw.endswith(b"\n") else None
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            record = None
+        if not isinstance(record, dict):
+            if n < len(raws):
+                raise SweepMismatch(f"{path}:{n}: not a results record; fix or remove that line")
+            break  # the torn last line
+        lines.append(record)
         good += len(raw)
-    if good != len(data):
+    if repair and good != len(data):
         with path.open("r+b") as f:
             f.truncate(good)
     return lines
@@ -351,10 +367,12 @@ def _check_sweep_file(out: Path, cfg: SweepConfig) -> None:
     ours = {"schema_version": SCHEMA_VERSION, "config": asdict(cfg)}
     if path.exists():
         try:
-            saved = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
+            saved = json.loads(path.read_bytes())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise SweepMismatch(f"{path}: not a sweep file ({e})") from None
-        theirs = saved.get("config", {})
+        theirs = saved.get("config") if isinstance(saved, dict) else None
+        if not isinstance(theirs, dict):
+            raise SweepMismatch(f"{path}: not a sweep file (no config)")
         for key in sorted(set(theirs) | set(ours["config"])):
             if theirs.get(key) != ours["config"].get(key):
                 raise SweepMismatch(
@@ -387,7 +405,12 @@ class _RayPool:
         if self._started:
             kwargs: dict[str, Any] = {"runtime_env": {"env_vars": env}, "log_to_driver": False}
             if address:
-                ray.init(address=address, **kwargs)
+                try:
+                    ray.init(address=address, **kwargs)
+                except ConnectionError as e:
+                    raise UserError(
+                        f"--address {address}: cannot join a Ray cluster ({e})"
+                    ) from None
             else:
                 ray.init(num_cpus=workers, include_dashboard=False, **kwargs)
         self._remote = ray.remote(num_cpus=1, max_retries=0)(run_unit)
@@ -451,7 +474,8 @@ def run_sweep(
             on_change(len(ok & set(by_id)), len(running), len(failed), len(units))
 
     report()
-    with _executor(backend, max(1, workers), address) as pool:
+    pool = _executor(backend, max(1, workers), address)
+    try:
         while True:
             blocked = {u.id for u in units if any(d in failed for d in u.deps)}
             ready = [
@@ -469,11 +493,16 @@ def run_sweep(
             if not running:
                 break
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            broken = False
             for fut in finished:
                 u = running.pop(fut)
                 record = {"unit": u.id, "kind": u.kind, "config": u.config, "deps": list(u.deps)}
                 try:
                     res = fut.result()
+                except BrokenProcessPool as e:  # a worker died (OOM, a signal): not this unit's
+                    record |= {"status": "failed", "error": f"worker died: {e}"}
+                    failed[u.id] = f"worker died: {e}"
+                    broken = True
                 except Exception as e:  # noqa: BLE001 - a failing unit is recorded, the rest go on
                     tb = traceback.format_exception(e)
                     record |= {"status": "failed", "error": "".join(tb)[-2000:]}
@@ -488,7 +517,13 @@ def run_sweep(
                     record |= {"status": "ok", "outputs": res["outputs"]}
                     ok.add(u.id)
                 _append(results_path, record)
+            if broken:  # a broken local pool takes no more work: start a fresh one
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = _executor(backend, max(1, workers), address)
+                broken = False
             report()
+    finally:
+        pool.__exit__(None, None, None)
     blocked = [u.id for u in units if u.id not in ok and u.id not in failed]
     return SweepSummary(
         done=len(ok & set(by_id)),

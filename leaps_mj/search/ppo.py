@@ -312,6 +312,7 @@ def read_card(card_path: Path) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise CheckpointError(f"{card_path}: not a meta-controller card ({e})") from None
     require_keys(card, ("config", "vae", "curve"), str(card_path))
+    require_keys(card["vae"], (), f"{card_path}: vae")
     require_keys(card["config"], ("env",), f"{card_path}: config")
     require_keys(card["config"]["env"], ("mode", "bound"), f"{card_path}: config.env")
     return card
@@ -332,9 +333,20 @@ def load_sb3_policy(path: str | Path, what: str):
         missing = [m for m in ("data", "policy.pth") if m not in z.namelist()]
     if missing:
         raise CheckpointError(f"{path}: not {what} (no {missing[0]!r} in the archive)")
+    import pickle
+
     try:
         return PPO.load(path, device="cpu")
-    except (ValueError, KeyError, TypeError, RuntimeError, EOFError, zipfile.BadZipFile) as e:
+    except (
+        ValueError,
+        KeyError,
+        TypeError,
+        AttributeError,
+        RuntimeError,
+        EOFError,
+        pickle.UnpicklingError,
+        zipfile.BadZipFile,
+    ) as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise CheckpointError(f"{path}: not {what} ({first})") from None
 

@@ -95,7 +95,9 @@ def load_checkpoint(path: str | Path, keys: tuple[str, ...] = ()) -> dict[str, A
             f"{path}: checkpoint schema_version {data.get('schema_version')!r}, this code reads "
             f"{CHECKPOINT_SCHEMA}"
         )
-    check_vocabulary(data.get("vocabulary", {}), str(path))
+    require_keys(data, ("vocabulary",), str(path))
+    require_keys(data["vocabulary"], (), f"{path}: vocabulary")
+    check_vocabulary(data["vocabulary"], str(path))
     require_keys(data, keys, str(path))
     return data
 

@@ -120,7 +120,7 @@ def test_killed_with_sigkill_and_rerun_ends_with_every_unit_once(tmp_path):
         stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 120
-    while time.time() < deadline and len(read_results(out / RESULTS)) < 5:
+    while time.time() < deadline and len(read_results(out / RESULTS, repair=False)) < 5:
         time.sleep(0.2)
     os.killpg(p.pid, signal.SIGKILL)  # the driver and its workers, mid-run
     p.wait()
@@ -141,3 +141,18 @@ def test_the_quick_preset_through_a_real_local_ray_instance(sweep, tmp_path):
     for unit in ("vae0/ppo0/cem0", "vae1/ppo1/cem1"):
         local = (sweep / "units" / unit / "best.prog").read_text()
         assert (out / "units" / unit / "best.prog").read_text() == local
+
+
+def test_a_damaged_line_before_the_last_is_named_not_cut(sweep, tmp_path, capsys):
+    out = tmp_path / "damaged"
+    out.mkdir()
+    (out / "sweep.json").write_bytes((sweep / "sweep.json").read_bytes())
+    lines = (sweep / RESULTS).read_bytes().splitlines(keepends=True)
+    (out / RESULTS).write_bytes(lines[0] + b"{oops\n" + b"".join(lines[1:]))
+    before = (out / RESULTS).read_bytes()
+    assert main(["validate", "--out", str(out), "--no-progress"]) == 2
+    assert (
+        capsys.readouterr().err.strip()
+        == f"{out / RESULTS}:2: not a results record; fix or remove that line"
+    )
+    assert (out / RESULTS).read_bytes() == before  # nothing lost

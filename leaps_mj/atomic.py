@@ -31,6 +31,14 @@ def partial_name(path: str | Path) -> Path:
     return path.with_name(f".{path.stem}.partial{path.suffix}")
 
 
+def refuse_folders(paths: Sequence[str | Path]) -> None:
+    """Raises UserError if a folder stands where one of these files is to be written (callers
+    check before their work starts; ``staged`` checks again)."""
+    for p in map(Path, paths):
+        if p.is_dir():
+            raise UserError(f"{p}: is a directory; cannot write a file there")
+
+
 @contextmanager
 def staged(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
     """Temporary names for ``paths``, renamed onto them together when the block ends.
@@ -40,9 +48,7 @@ def staged(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
     that writes several files leaves all of them or none.
     """
     finals = [Path(p) for p in paths]
-    for p in finals:  # before any work: a folder where a file goes is the caller's input
-        if p.is_dir():
-            raise UserError(f"{p}: is a directory; cannot write a file there")
+    refuse_folders(finals)
     tmps = [partial_name(p) for p in finals]
     created: list[Path] = []  # folders made here, removed again (when empty) on failure
     for folder in dict.fromkeys(p.parent for p in finals):

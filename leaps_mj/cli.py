@@ -232,7 +232,7 @@ def _add_run(p: argparse.ArgumentParser) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     import json
 
-    from leaps_mj.atomic import staged
+    from leaps_mj.atomic import refuse_folders, staged
     from leaps_mj.sim.env import ArenaEnv
     from leaps_mj.sim.rollout import rollout
     from leaps_mj.viz import text
@@ -248,9 +248,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
             for i in range(args.episodes)
         ]
     outputs = videos + ([Path(args.rrd)] if args.rrd else [])
-    for path in outputs:  # PATH_2, PATH_3, ... too, before any episode runs
-        if path.is_dir():
-            raise UsageError(f"leaps-mj run: {path}: is a directory; cannot write a file there")
+    try:
+        refuse_folders(outputs)  # PATH_2, PATH_3, ... too, before any episode runs
+    except UserError as e:
+        raise UsageError(f"leaps-mj run: {e}") from None
     trajs = []
     for i in range(args.episodes):
         trajs.append(
@@ -454,7 +455,7 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj train-vae: {e}") from e
-    _check_run_dir(Path(args.out))
+    _check_writable_dir(Path(args.out), UsageError)  # a run directory, resumable
     if not Path(args.data).is_dir():
         raise UsageError(f"leaps-mj train-vae: --data {args.data}: no such dataset directory")
     try:
@@ -545,7 +546,7 @@ def _cmd_train_ppo(args: argparse.Namespace) -> int:
     from leaps_mj.search.latent_env import LatentEnvConfig
     from leaps_mj.search.ppo import PPOConfig, train_ppo
 
-    _check_run_dir(Path(args.out))
+    _check_writable_dir(Path(args.out), UsageError)  # a run directory, resumable
     vae, vae_path = _load_vae_arg(args.vae)
     try:
         cfg = PPOConfig(seed=args.seed, env=LatentEnvConfig(mode=args.mode))
@@ -789,11 +790,6 @@ def _search_config(args: argparse.Namespace, method: str):
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj {args.command}: {e}") from e
-
-
-def _check_run_dir(out: Path) -> None:
-    """A run directory (resumable): not a file, and somewhere it can be created."""
-    _check_writable_dir(out, UsageError)
 
 
 def _check_out(out: Path) -> None:

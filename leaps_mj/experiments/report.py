@@ -53,6 +53,10 @@ class VaeRow:
     searches: int
 
 
+def _mean(values) -> float:
+    return float(np.mean(values)) if len(values) else math.nan
+
+
 def rows(lines: list[dict]) -> list[VaeRow]:
     """One row per VAE, from its own line and the ``ok`` lines of its CEM searches."""
     ok = {r["unit"]: r for r in lines if r["status"] == "ok"}
@@ -65,7 +69,7 @@ def rows(lines: list[dict]) -> list[VaeRow]:
             c["outputs"] for u, c in ok.items() if c["kind"] == "cem" and u.startswith(unit + "/")
         ]
         returns = np.array([c["fitness"]["mean_return"] for c in cems], float)
-        nan = math.nan
+
         out.append(
             VaeRow(
                 vae=unit,
@@ -73,16 +77,12 @@ def rows(lines: list[dict]) -> list[VaeRow]:
                 param_mse=last["loss/param"],
                 token_acc=r["outputs"]["test"]["token_acc"],
                 program_acc=r["outputs"]["test"]["program_acc"],
-                cem_return_mean=float(returns.mean()) if len(cems) else nan,
-                cem_return_std=float(returns.std()) if len(cems) else nan,
-                cem_return_best=float(returns.max()) if len(cems) else nan,
-                heldout_success=float(np.mean([c["heldout"]["success_rate"] for c in cems]))
-                if cems
-                else nan,
-                return_fraction=float(np.mean([c["heldout"]["mean_return_fraction"] for c in cems]))
-                if cems
-                else nan,
-                tokens=float(np.mean([c["length"]["tokens"] for c in cems])) if cems else nan,
+                cem_return_mean=_mean(returns),
+                cem_return_std=float(returns.std()) if cems else math.nan,
+                cem_return_best=float(returns.max()) if cems else math.nan,
+                heldout_success=_mean([c["heldout"]["success_rate"] for c in cems]),
+                return_fraction=_mean([c["heldout"]["mean_return_fraction"] for c in cems]),
+                tokens=_mean([c["length"]["tokens"] for c in cems]),
                 searches=len(cems),
             )
         )

@@ -192,8 +192,35 @@ def _floats(text: str, n: int) -> list[float]:
     return values
 
 
+def _arena_file(text: str):
+    """``--arena FILE``: an arena variant (.json/.toml), read and checked before any work."""
+    from leaps_mj.sim.variants import VariantError, load_variant
+
+    try:
+        return load_variant(text)
+    except VariantError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _add_arena(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--arena",
+        type=_arena_file,
+        default=None,
+        metavar="FILE",
+        help="an arena variant (.json or .toml; docs/task.md); default the packaged arena",
+    )
+
+
+def _arena_of(args: argparse.Namespace):
+    """The compiled arena of --arena (None: the packaged one)."""
+    v = getattr(args, "arena", None)
+    return v.arena() if v is not None else None
+
+
 def _add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="program file")
+    _add_arena(p)
     p.add_argument(
         "--goal",
         type=lambda t: _floats(t, 2),
@@ -238,7 +265,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from leaps_mj.viz import text
 
     program = _read_program(args.file)
-    env = ArenaEnv(obs_mode="vector", record_substeps=bool(args.video))
+    env = ArenaEnv(obs_mode="vector", record_substeps=bool(args.video), arena=_arena_of(args))
     _check_pose_options(args, env.layout)
     videos: list[Path] = []
     if args.video:
@@ -319,6 +346,7 @@ def _pair(values: list[float]) -> str:
 
 def _add_eval(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="program file")
+    _add_arena(p)
     p.add_argument(
         "--per-corner",
         type=_int_in(1, 100_000),
@@ -336,10 +364,16 @@ def _add_eval(p: argparse.ArgumentParser) -> None:
 
 def _corners(args: argparse.Namespace):
     from leaps_mj.search.search import corners_from_text
-    from leaps_mj.sim.arena import load_arena
+    from leaps_mj.sim.variants import BASE
 
+    arena = getattr(args, "arena", None) or BASE
+    if arena.free_goals and args.goal.strip().lower() != "all":
+        raise UsageError(
+            f"leaps-mj {args.command}: --goal {args.goal}: the arena draws a free goal for "
+            "every episode; use --goal all"
+        )
     try:
-        return corners_from_text(args.goal, load_arena().layout.goals)
+        return corners_from_text(args.goal, arena.layout.goals)
     except ValueError as e:
         raise UsageError(f"leaps-mj {args.command}: {e}") from e
 
@@ -359,6 +393,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             mode=args.mode,
             workers=args.workers,
             goals=None if args.goal == "all" else goals,
+            arena=args.arena,
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj eval: {e}") from e
@@ -369,6 +404,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(
             f"{args.file}: {args.per_corner} starts per corner, seed {args.seed}, {args.mode} mode"
             + ("" if args.goal == "all" else f", goal {args.goal}")
+            + (f", arena {args.arena.name or 'variant'}" if args.arena is not None else "")
         )
         print("\n".join(eval_lines(report)))
     return 0
@@ -607,6 +643,15 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
         )
         g.add_argument("--no-ppo", action="store_true", help="start CEM at the prior's mean")
     p.add_argument("--goal", required=True, metavar="X,Y|all", help="a goal corner, or all four")
+    _add_arena(p)
+    if not baseline:
+        p.add_argument(
+            "--train-on",
+            choices=("corners", "goals", "layouts"),
+            default="corners",
+            help="training episodes: the arena's corners (default), goals anywhere, or every "
+            "generalisation case in turn (see leaps-mj generalise)",
+        )
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
@@ -694,6 +739,11 @@ def _neural_baseline(args: argparse.Namespace) -> int:
     out = Path(args.out)
     _check_out(out)
     goals = _corners(args)
+    if args.arena is not None and not args.policy:
+        raise UsageError(
+            "leaps-mj baseline ppo-neural: --arena judges a given --policy; training runs on "
+            "the packaged arena"
+        )
     try:
         cfg = NeuralConfig(seed=args.seed, goals=goals if len(goals) == 1 else None)
         if args.env_steps is not None:
@@ -703,6 +753,7 @@ def _neural_baseline(args: argparse.Namespace) -> int:
             seed=args.seed + HELDOUT_OFFSET,
             mode="cyclic",
             goals=goals,
+            arena=args.arena,
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj baseline: {e}") from e
@@ -775,7 +826,9 @@ def _search_config(args: argparse.Namespace, method: str):
     }
     try:
         cem_cfg = CEMConfig(**{k: v for k, v in cem_over.items() if v is not None})
-        fit = FitnessConfig(mode=args.mode, seed=args.seed)
+        fit = FitnessConfig(
+            mode=args.mode, seed=args.seed, train_on=getattr(args, "train_on", "corners")
+        )
         if args.train_per_corner is not None:
             fit = replace(fit, per_corner=args.train_per_corner)
         return SearchConfig(
@@ -787,6 +840,7 @@ def _search_config(args: argparse.Namespace, method: str):
             budget=args.budget,
             heldout_per_corner=args.heldout_per_corner,
             workers=args.workers,
+            arena=args.arena,
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj {args.command}: {e}") from e
@@ -887,6 +941,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
 def _add_demo(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="(default runs/demo)")
     p.add_argument("--seed", type=_seed, default=0)
+    _add_arena(p)
     p.add_argument(
         "--corner-budget", type=_positive, default=None, help="episodes per corner search (12k)"
     )
@@ -919,14 +974,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         train_quick,
     )
     from leaps_mj.experiments.outputs import write_search
-    from leaps_mj.sim.arena import load_arena
+    from leaps_mj.sim.variants import BASE
     from leaps_mj.viz import plots
     from leaps_mj.viz.text import demo_table
 
     out = Path(args.out)
     _check_writable_dir(out, UsageError)
     cfg = DemoConfig(seed=args.seed, heldout_per_corner=args.heldout_per_corner)
-    cfg = replace(cfg, workers=args.workers, video=not args.no_video)
+    cfg = replace(cfg, workers=args.workers, video=not args.no_video, arena=args.arena)
+    if args.arena is not None and args.arena.free_goals:
+        raise UsageError(
+            "leaps-mj demo: --arena: the demo searches goal corners; this arena draws free goals"
+        )
     if args.corner_budget is not None:
         cfg = replace(cfg, corner_budget=args.corner_budget)
     if args.all_budget is not None:
@@ -947,7 +1006,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             "vae": str(shipped_weights_path()),
             "meta_controller": str(shipped_meta_controller_path()),
         }
-    searches = cfg.searches(load_arena().layout.goals)
+    searches = cfg.searches((args.arena or BASE).layout.goals)
     print(
         f"== {len(searches)} searches, seed {cfg.seed}: {cfg.corner_budget} program episodes for "
         f"each corner, {cfg.all_budget} for all four; each found program judged on "
@@ -984,10 +1043,111 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             print("\n".join("    " + line for line in r.simplified.splitlines()))
     print()
     print("\n".join(demo_table(rows, cfg.heldout_per_corner)))
-    plots.trajectories(figure_panels(results, cfg), load_arena().layout, out / "trajectories.png")
+    plots.trajectories(
+        figure_panels(results, cfg), (args.arena or BASE).layout, out / "trajectories.png"
+    )
     write_text(out / "demo.json", json.dumps(rows_json(rows, cfg), indent=1))
     print(f"\noutputs in {out}/: trajectories.png, demo.json, and per search best.prog, ")
     print("  result.json, cem.png" + ("" if args.no_video else ", best.mp4, best.rrd"))
+    return 0
+
+
+# --- generalise -------------------------------------------------------------------------------
+
+
+def _add_generalise(p: argparse.ArgumentParser) -> None:
+    from leaps_mj.sim.cases import CASES
+
+    p.add_argument("file", help="program file")
+    p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--baseline",
+        metavar="PPO_ZIP",
+        default=None,
+        help="neural PPO policy judged beside it (default: the shipped one)",
+    )
+    g.add_argument("--no-baseline", action="store_true", help="the program alone")
+    p.add_argument(
+        "--per-case", type=_int_in(1, 100_000), default=250, help="episodes per case (250)"
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="seeds the test layouts and starts")
+    p.add_argument(
+        "--cases",
+        type=lambda t: _names(t, tuple(CASES)),
+        default=tuple(CASES),
+        metavar="A,B",
+        help=f"cases to run (default all: {','.join(CASES)})",
+    )
+    p.add_argument(
+        "--figure", metavar="PATH", type=_out_file(".png"), help="one panel per case (.png)"
+    )
+    p.add_argument("--json", action="store_true", help="one JSON document on stdout")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _names(text: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"{clip_text(bad[0] if bad else text)!r} is not one of {', '.join(allowed)}"
+        )
+    return names
+
+
+def _cmd_generalise(args: argparse.Namespace) -> int:
+    import json
+
+    from leaps_mj.experiments.generalise import GeneraliseConfig, run_suite, suite_json
+    from leaps_mj.search.neural import shipped_neural_path
+    from leaps_mj.viz.text import generalise_table
+
+    program = _read_program(args.file)
+    if args.figure:
+        _check_writable_dir(Path(args.figure).parent, UsageError)
+    baseline, baseline_name = None, None
+    if not args.no_baseline:
+        baseline_name = args.baseline or str(shipped_neural_path())
+        baseline = _load_neural_policy(baseline_name)
+    cfg = GeneraliseConfig(
+        per_case=args.per_case, seed=args.seed, mode=args.mode, cases=tuple(args.cases)
+    )
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(cfg.cases), unit="case", desc="generalise", file=sys.stderr)
+
+    def on_case(name: str) -> None:
+        if bar is not None:
+            if bar.n or name != cfg.cases[0]:
+                bar.update(1)
+            bar.set_postfix(case=name)
+
+    results = run_suite(program, baseline, cfg, on_case)
+    if bar is not None:
+        bar.update(1)
+        bar.close()
+    if args.figure:
+        from leaps_mj.viz import plots
+
+        label = None
+        if baseline is not None:
+            label = Path(args.baseline).name if args.baseline else "shipped"
+        plots.generalisation(results, args.figure, label, f"{Path(args.file).name}, tested on ...")
+    if args.json:
+        print(json.dumps(suite_json(results, cfg, to_text(program), baseline_name)))
+        return 0
+    print(
+        f"{args.file}: {cfg.per_case} episodes per case, seed {cfg.seed}, {cfg.mode} mode; "
+        f"baseline: {baseline_name or 'none'}"
+    )
+    for r in results:
+        print(f"  {r.name:<8} {r.description}")
+    print("\n".join(generalise_table(results, baseline_name)))
+    if args.figure:
+        print(f"figure: {args.figure}", file=sys.stderr)
     return 0
 
 
@@ -1105,6 +1265,11 @@ COMMANDS: dict[str, Command] = {
         _cmd_validate,
     ),
     "report": ("rebuild a sweep's table and figures from its results", _add_report, _cmd_report),
+    "generalise": (
+        "a program and the neural PPO baseline on goals, layouts and arenas they never saw",
+        _add_generalise,
+        _cmd_generalise,
+    ),
 }
 
 

@@ -15,9 +15,9 @@ from leaps_mj.search.cem import CEMConfig
 from leaps_mj.search.evaluate import EvalConfig, corner_starts
 from leaps_mj.search.fitness import FitnessConfig
 from leaps_mj.search.search import SearchConfig, SearchResult, length, run_search
-from leaps_mj.sim.arena import load_arena
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import rollout
+from leaps_mj.sim.variants import BASE, Variant
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,8 @@ class DemoConfig:
     """Processes per search (0: one per core)."""
     video: bool = True
     """Write best.mp4 and best.rrd for each search."""
+    arena: Variant | None = None
+    """The arena variant the demo searches and judges in (None: the packaged arena)."""
 
     def searches(self, corners) -> list[tuple[str, SearchConfig]]:
         """(name, config) of each search, in the order they run."""
@@ -48,6 +50,7 @@ class DemoConfig:
             fitness=replace(self.fitness, seed=self.seed),
             heldout_per_corner=self.heldout_per_corner,
             workers=self.workers,
+            arena=self.arena,
         )
         out = [
             (f"corner_{g[0]:g}_{g[1]:g}", replace(base, goals=(g,), budget=self.corner_budget))
@@ -90,7 +93,7 @@ def run_demo(
     on_iteration: Callable | None = None,
 ) -> tuple[list[DemoRow], dict[str, SearchResult]]:
     """Runs the demo's searches; ``write(dir, result)`` stores each one's outputs."""
-    corners = load_arena().layout.goals
+    corners = (cfg.arena or BASE).layout.goals
     rows, results = [], {}
     for name, scfg in cfg.searches(corners):
         if on_search is not None:
@@ -128,9 +131,10 @@ def run_demo(
 def figure_panels(results: dict[str, SearchResult], cfg: DemoConfig) -> list[tuple[str, list]]:
     """Two panels on the same unseen starts (the first held-out start of each corner, 3 each):
     each corner's own program, and the one program searched for all corners."""
-    layout = load_arena().layout
-    env = ArenaEnv(obs_mode="vector")
-    hc = EvalConfig(per_corner=3, seed=cfg.seed + 1_000_000, mode=cfg.fitness.mode)
+    arena = (cfg.arena or BASE).arena()
+    layout = arena.layout
+    env = ArenaEnv(obs_mode="vector", arena=arena)
+    hc = EvalConfig(per_corner=3, seed=cfg.seed + 1_000_000, mode=cfg.fitness.mode, arena=cfg.arena)
     pairs = corner_starts(layout, hc)
 
     def episode(program, goal, start) -> dict:
@@ -150,7 +154,9 @@ def figure_panels(results: dict[str, SearchResult], cfg: DemoConfig) -> list[tup
 
 
 def rows_json(rows: list[DemoRow], cfg: DemoConfig) -> dict[str, Any]:
-    return {"schema_version": 1, "config": asdict(cfg), "searches": [asdict(r) for r in rows]}
+    doc = asdict(cfg)
+    doc["arena"] = cfg.arena.to_dict() if cfg.arena is not None else None
+    return {"schema_version": 1, "config": doc, "searches": [asdict(r) for r in rows]}
 
 
 @dataclass(frozen=True)

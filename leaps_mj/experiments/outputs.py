@@ -22,9 +22,10 @@ def goal_arg(goals) -> str:
 def eval_command(out: Path, result: SearchResult) -> str:
     """The ``leaps-mj eval`` command that reproduces the held-out figure exactly."""
     hc = result.config.heldout_config()
+    arena = f" --arena {out / 'arena.json'}" if hc.arena is not None else ""
     return (
         f"leaps-mj eval {out / 'best.prog'} --mode {hc.mode} --per-corner {hc.per_corner} "
-        f"--seed {hc.seed} --goal {goal_arg(result.config.goals)}"
+        f"--seed {hc.seed} --goal {goal_arg(result.config.goals)}{arena}"
     )
 
 
@@ -36,19 +37,25 @@ def write_search(
     the logged episode (the best program from the first training start)."""
     cfg = result.config
     goal, start = result.pairs[0]
-    env = ArenaEnv(obs_mode="vector", record_substeps=video)
+    arena = (result.arenas[0] if result.arenas else None) or cfg.arena
+    env = ArenaEnv(obs_mode="vector", record_substeps=video, arena=arena.arena() if arena else None)
     logged = rollout(
         result.program, env, goal=goal, start=start, mode=cfg.fitness.mode, explain=True
     )
     command = eval_command(out, result) if cfg.heldout_per_corner > 0 else None
     doc = result_json(result, logged, command)
     names = ["best.prog", "cem.png"] + (["best.mp4", "best.rrd"] if video else [])
+    names += ["arena.json"] if cfg.arena is not None else []
     with staged([out / n for n in [*names, "result.json"]]) as tmps:
         files = dict(zip([*names, "result.json"], tmps, strict=True))
         write_text(
             files["best.prog"],
             f"# found by: leaps-mj {who} --goal {goal_arg(cfg.goals)} --seed {cfg.seed} "
-            f"({cfg.fitness.mode} mode)\n" + to_text(result.program) + "\n",
+            + (f"--train-on {cfg.fitness.train_on} " if cfg.fitness.train_on != "corners" else "")
+            + (f"--arena {out / 'arena.json'} " if cfg.arena is not None else "")
+            + f"({cfg.fitness.mode} mode)\n"
+            + to_text(result.program)
+            + "\n",
         )
         title = f"{who}, goal {goal_arg(cfg.goals)}, seed {cfg.seed}"
         plots.cem_curve(doc["iterations"], files["cem.png"], title)
@@ -58,5 +65,7 @@ def write_search(
 
             write_video(logged, files["best.mp4"])
             write_rrd([logged], files["best.rrd"], env.layout)
+        if cfg.arena is not None:
+            write_text(files["arena.json"], json.dumps(cfg.arena.to_dict(), indent=1) + "\n")
         write_text(files["result.json"], json.dumps(doc, indent=1))
     return doc, logged

@@ -14,11 +14,12 @@ import numpy as np
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.interpreter import MODES
 from leaps_mj.dsl.printer import to_text
-from leaps_mj.search.paths import RoundedBox, shortest_path_to_box
-from leaps_mj.sim.arena import Layout, goal_distance, load_arena
+from leaps_mj.search.paths import goal_box, shortest_path_length
+from leaps_mj.sim.arena import Layout, goal_distance
 from leaps_mj.sim.primitives import REWARD
 from leaps_mj.sim.rollout import SCHEMA_VERSION, rollout
 from leaps_mj.sim.starts import sample_start
+from leaps_mj.sim.variants import BASE, Variant, sample_free_goal
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,9 @@ class EvalConfig:
     goals: tuple[tuple[float, float], ...] | None = None
     """The goal corners to judge on (None: every corner of the arena). A corner keeps its own
     start stream whichever others are chosen, so a one-corner figure matches the all-corner one."""
+    arena: Variant | None = None
+    """The arena variant to judge in (None: the packaged arena). On a variant with ``free``
+    goals every episode draws its own goal: ``per_corner`` x 4 episodes, summarised overall."""
 
     def __post_init__(self) -> None:
         if self.goals is not None:
@@ -83,31 +87,23 @@ def return_bound(start: tuple[float, ...], goal: tuple[float, float]) -> float:
 def shortest_path(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> float:
     """Shortest collision-free path of the disc's centre from ``start`` to the goal region.
 
-    The obstacle is grown by the agent's radius (rounded corners); the goal region is clipped to
-    where the centre can be (the walls keep it one radius in). Exact for one obstacle.
+    The obstacles are grown by the agent's radius; the goal region is clipped to where the
+    centre can be (the walls keep it one radius in). Any number of box obstacles (see
+    :mod:`leaps_mj.search.paths`).
     """
-    if len(layout.obstacles) != 1:
-        raise ValueError("shortest_path handles arenas with exactly one obstacle")
-    b = layout.obstacles[0]
-    r, h = layout.agent_radius, layout.goal_half_size
-    obstacle = _rounded(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy, r)
-    lo = (max(goal[0] - h, layout.xmin + r), max(goal[1] - h, layout.ymin + r))
-    hi = (min(goal[0] + h, layout.xmax - r), min(goal[1] + h, layout.ymax - r))
-    return shortest_path_to_box(start[:2], lo, hi, obstacle)
+    return shortest_path_length(tuple(start[:2]), tuple(goal), layout)
 
 
 def straight_distance(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> float:
     """Straight-line distance from ``start`` to the goal region (clipped as in shortest_path)."""
-    r, h = layout.agent_radius, layout.goal_half_size
-    lo = (max(goal[0] - h, layout.xmin + r), max(goal[1] - h, layout.ymin + r))
-    hi = (min(goal[0] + h, layout.xmax - r), min(goal[1] + h, layout.ymax - r))
-    dx = max(lo[0] - start[0], 0.0, start[0] - hi[0])
-    dy = max(lo[1] - start[1], 0.0, start[1] - hi[1])
+    x0, y0, x1, y1 = goal_box(goal, layout)
+    dx = max(x0 - start[0], 0.0, start[0] - x1)
+    dy = max(y0 - start[1], 0.0, start[1] - y1)
     return math.hypot(dx, dy)
 
 
 def is_blocked(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> bool:
-    """Whether the obstacle stands in the straight path from ``start`` to the goal region: the
+    """Whether an obstacle stands in the straight path from ``start`` to the goal region: the
     shortest path is then a detour, longer than the straight line."""
     return (
         shortest_path(tuple(start), tuple(goal), layout)
@@ -115,13 +111,20 @@ def is_blocked(start: tuple[float, ...], goal: tuple[float, float], layout: Layo
     )
 
 
-@functools.lru_cache(maxsize=16)
-def _rounded(x0: float, y0: float, x1: float, y1: float, r: float) -> RoundedBox:
-    return RoundedBox((x0, y0), (x1, y1), r)
+FREE_GOAL_STREAM = 0xF6EE
+"""Episodes on a variant with free goals draw goal and start from (seed, FREE_GOAL_STREAM)."""
 
 
 def corner_starts(layout: Layout, cfg: EvalConfig) -> list[tuple[tuple[float, float], tuple]]:
-    """(goal, start) pairs: ``per_corner`` starts for each corner, from (seed, corner) streams."""
+    """(goal, start) pairs: ``per_corner`` starts for each corner, from (seed, corner) streams;
+    on a variant with free goals, ``per_corner`` x 4 (goal, start) pairs from one stream."""
+    if cfg.arena is not None and cfg.arena.free_goals:
+        rng = np.random.default_rng([cfg.seed, FREE_GOAL_STREAM])
+        pairs = []
+        for _ in range(cfg.per_corner * 4):
+            goal = sample_free_goal(rng, layout)
+            pairs.append((goal, sample_start(rng, goal, layout)))
+        return pairs
     pairs = []
     for c, goal in enumerate(layout.goals):
         if cfg.goals is not None and goal not in cfg.goals:
@@ -147,10 +150,10 @@ def score_episode(t, goal, start, layout: Layout) -> EpisodeScore:
     )
 
 
-def _score(program: Program, pairs, mode: str) -> list[EpisodeScore]:
+def _score(program: Program, pairs, mode: str, arena: Variant | None = None) -> list[EpisodeScore]:
     from leaps_mj.sim.env import ArenaEnv
 
-    env = ArenaEnv(obs_mode="vector")
+    env = ArenaEnv(obs_mode="vector", arena=arena.arena() if arena is not None else None)
     return [
         score_episode(rollout(program, env, goal=g, start=s, mode=mode), g, s, env.layout)
         for g, s in pairs
@@ -184,6 +187,11 @@ class EvalReport:
     config: EvalConfig
     episodes: list[EpisodeScore]
 
+    @property
+    def free_goals(self) -> bool:
+        """Every episode had its own goal (no per-corner figures)."""
+        return self.config.arena is not None and self.config.arena.free_goals
+
     def per_corner(self) -> dict[tuple[float, float], Summary]:
         corners: dict[tuple[float, float], list[EpisodeScore]] = {}
         for s in self.episodes:
@@ -197,14 +205,23 @@ class EvalReport:
         return {
             "schema_version": SCHEMA_VERSION,
             "program": self.program,
-            "config": asdict(self.config),
+            "config": config_json(self.config),
             "mode": self.config.mode,
             "corners": [
                 {"goal": list(g), **asdict(s)} for g, s in sorted(self.per_corner().items())
-            ],
+            ]
+            if not self.free_goals
+            else [],
             "overall": asdict(self.overall()),
             "episodes": [asdict(s) for s in self.episodes],
         }
+
+
+def config_json(cfg: EvalConfig) -> dict:
+    """The config as JSON, the arena in its file form."""
+    doc = asdict(cfg)
+    doc["arena"] = cfg.arena.to_dict() if cfg.arena is not None else None
+    return doc
 
 
 def evaluate(program: Program, cfg: EvalConfig | None = None) -> EvalReport:
@@ -214,7 +231,7 @@ def evaluate(program: Program, cfg: EvalConfig | None = None) -> EvalReport:
     result does not depend on how many processes ran it.
     """
     cfg = cfg or EvalConfig()
-    layout = load_arena().layout
+    layout = (cfg.arena or BASE).layout
     if cfg.goals is not None:
         unknown = [g for g in cfg.goals if g not in layout.goals]
         if unknown:
@@ -224,13 +241,17 @@ def evaluate(program: Program, cfg: EvalConfig | None = None) -> EvalReport:
     workers = cfg.workers or ((os.cpu_count() or 1) if len(pairs) >= 2000 else 1)
     workers = max(1, min(workers, len(pairs)))
     if workers == 1:
-        scores = _score(program, pairs, cfg.mode)
+        scores = _score(program, pairs, cfg.mode, cfg.arena)
     else:
         chunks = [pairs[i::workers] for i in range(workers)]
         # fork: workers inherit the loaded modules (and need no __main__ guard in the caller).
         method = "fork" if "fork" in get_all_start_methods() else "spawn"
         with ProcessPoolExecutor(workers, mp_context=get_context(method)) as pool:
-            parts = list(pool.map(_score, [program] * workers, chunks, [cfg.mode] * workers))
+            parts = list(
+                pool.map(
+                    _score, [program] * workers, chunks, [cfg.mode] * workers, [cfg.arena] * workers
+                )
+            )
         scores = [None] * len(pairs)
         for i, part in enumerate(parts):
             scores[i::workers] = part

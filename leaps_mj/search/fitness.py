@@ -16,8 +16,11 @@ from leaps_mj.dsl.interpreter import MODES
 from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.search.evaluate import is_blocked
+from leaps_mj.sim import cases
 from leaps_mj.sim.arena import Layout
+from leaps_mj.sim.cases import TRAIN_ON
 from leaps_mj.sim.starts import sample_start
+from leaps_mj.sim.variants import Variant
 
 TRAIN_STREAM = 0x7A1
 """Training starts come from (seed, corner, TRAIN_STREAM) streams; the ``eval`` yardstick draws
@@ -49,6 +52,10 @@ class FitnessConfig:
     """``once`` (the reference) or ``cyclic`` program semantics."""
     seed: int = 0
     """Seeds the training starts."""
+    train_on: str = "corners"
+    """Where training episodes come from: ``corners`` (the arena's goal corners), ``goals``
+    (goal points anywhere in the free space) or ``layouts`` (every generalisation case in turn:
+    moved, extra and resized arenas, passages); see :mod:`leaps_mj.sim.cases`."""
 
     def __post_init__(self) -> None:
         if self.per_corner < 1:
@@ -62,6 +69,8 @@ class FitnessConfig:
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.train_on not in TRAIN_ON:
+            raise ValueError(f"train_on must be one of {TRAIN_ON}, got {self.train_on!r}")
 
 
 @dataclass(frozen=True)
@@ -71,6 +80,38 @@ class ProgramScore:
     fitness: float
     mean_return: float
     success_rate: float
+
+
+def training_episodes(
+    layout: Layout,
+    goals: Sequence[tuple[float, float]],
+    cfg: FitnessConfig,
+    arena: Variant | None = None,
+) -> tuple[list[Pair], list[Variant | None]]:
+    """The training (goal, start) pairs and the arena of each (None: ``arena``'s, the packaged
+    one when that is None too). ``corners``: :func:`training_starts` in ``layout``; ``goals``
+    and ``layouts``: ``per_corner`` x 4 episodes of the generalisation cases from training
+    streams, ``blocked_share`` of them blocked, cases taking turns."""
+    if cfg.train_on == "corners":
+        return training_starts(layout, goals, cfg), [arena] * (cfg.per_corner * len(goals))
+    n = cfg.per_corner * 4
+    want_blocked = round(n * cfg.blocked_share)
+    kinds: dict[bool, list] = {True: [], False: []}
+    want = {True: want_blocked, False: n - want_blocked}
+    for e in cases.training_episodes(cfg.train_on, 50 * n, cfg.seed):
+        kind = is_blocked(e.start, e.goal, e.arena.layout)
+        if len(kinds[kind]) < want[kind]:
+            kinds[kind].append(e)
+        if all(len(kinds[k]) == want[k] for k in kinds):
+            break
+    else:
+        raise RuntimeError(f"could not draw {n} training episodes ({cfg.train_on})")
+    order = sorted(
+        [((i + 0.5) / max(want[k], 1), not k, e) for k in kinds for i, e in enumerate(kinds[k])],
+        key=lambda t: (t[0], t[1]),
+    )
+    chosen = [e for *_, e in order]
+    return [(e.goal, e.start) for e in chosen], [e.arena for e in chosen]
 
 
 def training_starts(
@@ -123,7 +164,7 @@ def canonical(program: Program) -> Program:
 _WORKER: dict = {}
 
 
-def _init_worker(pairs: list[Pair], mode: str) -> None:
+def _init_worker(pairs: list[Pair], mode: str, arenas: list | None = None) -> None:
     # One thread per worker: the pool has one process per core.
     os.environ["OMP_NUM_THREADS"] = "1"
     try:
@@ -134,15 +175,17 @@ def _init_worker(pairs: list[Pair], mode: str) -> None:
         pass
     from leaps_mj.sim.env import ArenaEnv
 
-    _WORKER.update(env=ArenaEnv(obs_mode="vector"), pairs=pairs, mode=mode)
+    arenas = arenas or [None] * len(pairs)
+    envs = {v: ArenaEnv(obs_mode="vector", arena=v.arena() if v else None) for v in set(arenas)}
+    _WORKER.update(envs=[envs[v] for v in arenas], pairs=pairs, mode=mode)
 
 
-def _init_pool_worker(pairs: list[Pair], mode: str) -> None:
+def _init_pool_worker(pairs: list[Pair], mode: str, arenas: list | None = None) -> None:
     import signal
 
     # Ctrl-C reaches the whole process group: the parent alone answers it (exit 130, one line).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _init_worker(pairs, mode)
+    _init_worker(pairs, mode, arenas)
 
 
 def _run(job: tuple[Program, int, int]) -> tuple[np.ndarray, np.ndarray, int]:
@@ -151,10 +194,10 @@ def _run(job: tuple[Program, int, int]) -> tuple[np.ndarray, np.ndarray, int]:
     from leaps_mj.sim.rollout import rollout
 
     program, lo, hi = job
-    env, pairs, mode = _WORKER["env"], _WORKER["pairs"], _WORKER["mode"]
+    envs, pairs, mode = _WORKER["envs"], _WORKER["pairs"], _WORKER["mode"]
     rets, wins, steps = np.empty(hi - lo), np.empty(hi - lo, bool), 0
     for i, (goal, start) in enumerate(pairs[lo:hi]):
-        t = rollout(program, env, goal=goal, start=start, mode=mode)
+        t = rollout(program, envs[lo + i], goal=goal, start=start, mode=mode)
         rets[i], wins[i] = t.episode_return, t.success
         steps += t.steps
     return rets, wins, steps
@@ -172,8 +215,16 @@ class FitnessPool:
         primitives: Arena primitives those episodes ran (a DRL agent's budget is counted so).
     """
 
-    def __init__(self, pairs: list[Pair], cfg: FitnessConfig, workers: int = 0):
+    def __init__(
+        self,
+        pairs: list[Pair],
+        cfg: FitnessConfig,
+        workers: int = 0,
+        arenas: list[Variant | None] | None = None,
+    ):
+        """``arenas``: the arena variant of each pair (None: the packaged arena)."""
         self.pairs = list(pairs)
+        self.arenas = list(arenas) if arenas is not None else [None] * len(self.pairs)
         self.cfg = cfg
         self.workers = max(1, workers or (os.cpu_count() or 1))
         self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # text -> per-start results
@@ -188,10 +239,10 @@ class FitnessPool:
                 self.workers,
                 mp_context=get_context(method),
                 initializer=_init_pool_worker,
-                initargs=(self.pairs, cfg.mode),
+                initargs=(self.pairs, cfg.mode, self.arenas),
             )
         else:
-            _init_worker(self.pairs, cfg.mode)
+            _init_worker(self.pairs, cfg.mode, self.arenas)
 
     @property
     def distinct(self) -> int:

@@ -109,30 +109,37 @@ class _Episode(NamedTuple):
     crashed: bool
     steps: int
     path_length: float
+    poses: np.ndarray | None = None
+
+
+def policy_episode(model, env, goal, start) -> _Episode:
+    """One deterministic episode of an SB3 policy on primitives from ``start`` to ``goal``."""
+    obs, _ = env.reset(options={"goal": list(goal), "start": list(start)})
+    poses, total, info, done = [tuple(start)], 0.0, {}, False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, r, term, trunc, info = env.step(action)
+        total += r
+        poses.append(info["pose"])
+        done = term or trunc
+    xy = np.asarray(poses)[:, :2]
+    return _Episode(
+        episode_return=total,
+        success=bool(info.get("success")),
+        crashed=bool(info.get("crashed")),
+        steps=len(poses) - 1,
+        path_length=float(np.hypot(*np.diff(xy, axis=0).T).sum()),
+        poses=np.asarray(poses, float),
+    )
 
 
 def evaluate_policy(model, cfg: EvalConfig) -> EvalReport:
     """The ``eval`` yardstick for a policy on primitives: the same starts as for a program."""
     from leaps_mj.sim.env import ArenaEnv
 
-    env = ArenaEnv(obs_mode="vector")
-    scores = []
-    for goal, start in corner_starts(env.layout, cfg):
-        obs, _ = env.reset(options={"goal": list(goal), "start": list(start)})
-        poses, total, info, done = [start], 0.0, {}, False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, r, term, trunc, info = env.step(action)
-            total += r
-            poses.append(info["pose"])
-            done = term or trunc
-        xy = np.asarray(poses)[:, :2]
-        episode = _Episode(
-            episode_return=total,
-            success=bool(info.get("success")),
-            crashed=bool(info.get("crashed")),
-            steps=len(poses) - 1,
-            path_length=float(np.hypot(*np.diff(xy, axis=0).T).sum()),
-        )
-        scores.append(score_episode(episode, goal, start, env.layout))
+    env = ArenaEnv(obs_mode="vector", arena=cfg.arena.arena() if cfg.arena is not None else None)
+    scores = [
+        score_episode(policy_episode(model, env, goal, start), goal, start, env.layout)
+        for goal, start in corner_starts(env.layout, cfg)
+    ]
     return EvalReport("<neural policy: SB3 PPO MlpPolicy on primitives>", cfg, scores)

@@ -1,122 +1,121 @@
-"""Shortest collision-free path of the disc agent from a start point to a goal region."""
+"""Shortest collision-free path of the disc agent to a goal region, for any box obstacles.
+
+The disc's centre moves in the free space: the floor shrunk by the agent's radius minus every
+obstacle grown by it (shapely's buffer, its round corners as polygons that contain the true arcs).
+Shortest paths in a polygonal domain bend only at the domain's vertices, so they run on the
+visibility graph (networkx) between those vertices; the goal region is a sink joined to every
+vertex that sees its nearest point of it. The graph and the distances from each vertex to the
+goal are built once per (layout, goal) and cached, so a query costs one visibility sweep from the
+start.
+"""
 
 from __future__ import annotations
 
+import functools
 import math
 
+import networkx as nx
 import numpy as np
+import shapely
+
+from leaps_mj.sim.arena import Layout
+
+QUAD_SEGS = 8
+"""Segments per quarter circle of a grown corner: a path is at most ~1e-4 longer than with true
+arcs per grown corner it rounds (the polygon contains the arc; 6e-5 at most over 1,000 starts of
+the base arena against the exact one-obstacle path)."""
+EPS = 1e-9
+"""Slack of the visibility test: a segment along a face of the free space counts as inside."""
 
 
-class RoundedBox:
-    """An axis-aligned box grown by a radius (corners rounded): the obstacle in the disc's C-space.
+def goal_box(goal: tuple[float, float], layout: Layout) -> tuple[float, float, float, float]:
+    """The goal region as the centre can reach it: clipped one radius in from the walls."""
+    r, h = layout.agent_radius, layout.goal_half_size
+    return (
+        max(goal[0] - h, layout.xmin + r),
+        max(goal[1] - h, layout.ymin + r),
+        min(goal[0] + h, layout.xmax - r),
+        min(goal[1] + h, layout.ymax - r),
+    )
 
-    The boundary is sampled densely by arc length; paths built on it are exact up to O(h^2) in the
-    sample spacing h (below 1e-7 at the default density), which is far below what a trajectory's
-    length can resolve.
-    """
 
-    def __init__(self, lo: tuple[float, float], hi: tuple[float, float], radius: float, n=4096):
-        self.lo = np.asarray(lo, float)
-        self.hi = np.asarray(hi, float)
-        self.radius = radius
-        w, h = self.hi - self.lo
-        perimeter = 2 * (w + h) + 2 * math.pi * radius
-        s = np.arange(n) * (perimeter / n)
-        self.points, self.normals = self._boundary(s)
-        self.spacing = perimeter / n
-        self.perimeter = perimeter
+class PathMap:
+    """The free space of one layout and the visibility graph of its vertices."""
 
-    def _boundary(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Boundary points and outward normals at arc length s, counter-clockwise from the
-        bottom of the right face."""
-        (x0, y0), (x1, y1), r = self.lo, self.hi, self.radius
-        w, h = x1 - x0, y1 - y0
-        q = math.pi * r / 2
-        # Pieces in order: right edge, top-right arc, top edge, top-left arc, left edge, ...
-        pieces = [
-            ("edge", (x1 + r, y0), (0.0, 1.0), h, (1.0, 0.0)),
-            ("arc", (x1, y1), 0.0, q, None),
-            ("edge", (x1, y1 + r), (-1.0, 0.0), w, (0.0, 1.0)),
-            ("arc", (x0, y1), math.pi / 2, q, None),
-            ("edge", (x0 - r, y1), (0.0, -1.0), h, (-1.0, 0.0)),
-            ("arc", (x0, y0), math.pi, q, None),
-            ("edge", (x0, y0 - r), (1.0, 0.0), w, (0.0, -1.0)),
-            ("arc", (x1, y0), 1.5 * math.pi, q, None),
+    def __init__(self, layout: Layout):
+        r = layout.agent_radius
+        room = shapely.box(layout.xmin + r, layout.ymin + r, layout.xmax - r, layout.ymax - r)
+        grow = r / math.cos(math.pi / (4 * QUAD_SEGS))  # vertices outside: edges touch the arc
+        grown = [
+            shapely.box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy).buffer(
+                grow, quad_segs=QUAD_SEGS
+            )
+            for b in layout.obstacles
         ]
-        pts = np.zeros((len(s), 2))
-        nrm = np.zeros((len(s), 2))
-        start = 0.0
-        for kind, origin, a, length, normal in pieces:
-            m = (s >= start) & (s < start + length)
-            t = s[m] - start
-            if kind == "edge":
-                pts[m] = np.asarray(origin) + np.outer(t, a)
-                nrm[m] = normal
-            else:
-                ang = a + t / r
-                nrm[m] = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-                pts[m] = np.asarray(origin) + r * nrm[m]
-            start += length
-        return pts, nrm
+        self.free = room.difference(shapely.union_all(grown)) if grown else room
+        self.inside = self.free.buffer(EPS)
+        shapely.prepare(self.inside)
+        self.nodes = self._vertices()
+        self.graph = nx.Graph()
+        self.graph.add_nodes_from(range(len(self.nodes)))
+        i, j = np.triu_indices(len(self.nodes), k=1)
+        seen = self.sees(self.nodes[i], self.nodes[j])
+        for a, b in zip(i[seen], j[seen], strict=True):
+            self.graph.add_edge(
+                int(a), int(b), weight=float(np.hypot(*(self.nodes[a] - self.nodes[b])))
+            )
 
-    def segment_clear(self, p: np.ndarray, q: np.ndarray) -> bool:
-        """True when the segment p-q stays out of the rounded box's interior (touching is fine)."""
+    def _vertices(self) -> np.ndarray:
+        polys = getattr(self.free, "geoms", [self.free])
+        rings = [ring for p in polys for ring in (p.exterior, *p.interiors)]
+        pts = np.concatenate([np.asarray(ring.coords)[:-1] for ring in rings]) if rings else []
+        return np.unique(np.round(np.asarray(pts, float).reshape(-1, 2), 12), axis=0)
 
-        # Distance from the segment point at t to the core box is convex in t: golden section.
-        def dist(t: float) -> float:
-            x = p + t * (q - p)
-            d = np.maximum(np.maximum(self.lo - x, x - self.hi), 0.0)
-            return float(np.hypot(*d))
+    def sees(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Whether each segment a[k]-b[k] stays in the free space (touching its faces is fine)."""
+        a, b = np.atleast_2d(a), np.atleast_2d(b)
+        if len(a) == 0:
+            return np.zeros(0, bool)
+        lines = shapely.linestrings(np.stack([a, b], axis=1))
+        return shapely.covers(self.inside, lines)
 
-        a, b = 0.0, 1.0
-        g = (math.sqrt(5) - 1) / 2
-        for _ in range(80):
-            c, d = b - g * (b - a), a + g * (b - a)
-            if dist(c) < dist(d):
-                b = d
-            else:
-                a = c
-        return min(dist(a), dist(0.0), dist(1.0)) >= self.radius - 1e-9
+    @functools.lru_cache(maxsize=64)  # noqa: B019 - one map per layout, few goals each
+    def to_goal(self, box: tuple[float, float, float, float]) -> np.ndarray:
+        """Shortest distance from every vertex to the goal box (inf where none)."""
+        lo, hi = np.array(box[:2]), np.array(box[2:])
+        near = np.clip(self.nodes, lo, hi)
+        direct = self.sees(self.nodes, near)
+        g = self.graph.copy()
+        sink = len(self.nodes)
+        for k in np.flatnonzero(direct):
+            g.add_edge(int(k), sink, weight=float(np.hypot(*(self.nodes[k] - near[k]))))
+        dist = nx.single_source_dijkstra_path_length(g, sink, weight="weight")
+        return np.array([dist.get(k, math.inf) for k in range(len(self.nodes))])
+
+    def shortest(
+        self, start: tuple[float, float], goal: tuple[float, float], layout: Layout
+    ) -> float:
+        box = goal_box(goal, layout)
+        s = np.asarray(start, float)
+        lo, hi = np.array(box[:2]), np.array(box[2:])
+        q = np.clip(s, lo, hi)
+        if self.sees(s, q)[0]:
+            return float(np.hypot(*(q - s)))
+        h = self.to_goal(box)
+        ok = self.sees(np.broadcast_to(s, self.nodes.shape), self.nodes) & np.isfinite(h)
+        if not ok.any():
+            return math.inf
+        return float((np.hypot(*(self.nodes[ok] - s).T) + h[ok]).min())
 
 
-def box_nearest(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Nearest points of the box [lo, hi] to the points x (n, 2)."""
-    return np.clip(x, lo, hi)
+@functools.lru_cache(maxsize=256)
+def path_map(layout: Layout) -> PathMap:
+    return PathMap(layout)
 
 
-def shortest_path_to_box(
-    start: tuple[float, float],
-    goal_lo: tuple[float, float],
-    goal_hi: tuple[float, float],
-    obstacle: RoundedBox,
+def shortest_path_length(
+    start: tuple[float, float], goal: tuple[float, float], layout: Layout
 ) -> float:
-    """Length of the shortest path from ``start`` to the box [goal_lo, goal_hi] around ``obstacle``.
-
-    Around a convex obstacle the shortest path is straight, or a tangent from the start, a stretch
-    of boundary, and a straight leg from the leaving point to its nearest point of the goal box.
-    A boundary point P sees a point Q without crossing the obstacle iff (Q - P) . n(P) >= 0.
-    """
-    s = np.asarray(start, float)
-    glo, ghi = np.asarray(goal_lo, float), np.asarray(goal_hi, float)
-    q0 = box_nearest(s[None], glo, ghi)[0]
-    if obstacle.segment_clear(s, q0):
-        return float(np.hypot(*(q0 - s)))
-    pts, nrm = obstacle.points, obstacle.normals
-    # Points that see the start form one arc of the boundary; the taut path enters at one of its
-    # two ends (the tangent points) and leaves at a point that sees its nearest goal point.
-    entry_ok = np.einsum("ij,ij->i", s - pts, nrm) >= 0.0
-    q = box_nearest(pts, glo, ghi)
-    exit_ok = np.einsum("ij,ij->i", q - pts, nrm) >= 0.0
-    exit_cost = np.where(exit_ok, np.hypot(*(q - pts).T), np.inf)
-    best = np.inf
-    for direction in (1, -1):  # counter-clockwise, clockwise
-        ahead = np.roll(entry_ok, -direction)
-        ends = np.flatnonzero(entry_ok & ~ahead)  # visible, next one along is not: the tangent
-        if len(ends) == 0:
-            continue
-        b = int(ends[0])
-        order = (b + direction * np.arange(len(pts))) % len(pts)
-        walk = np.arange(len(pts)) * obstacle.spacing
-        total = float(np.hypot(*(s - pts[b]))) + walk + exit_cost[order]
-        best = min(best, float(total.min()))
-    return best
+    """Length of the shortest collision-free path of the disc's centre from ``start`` to the
+    goal region of ``goal`` (inf when the obstacles wall it off)."""
+    return path_map(layout).shortest(tuple(start[:2]), tuple(goal), layout)

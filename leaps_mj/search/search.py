@@ -18,8 +18,8 @@ from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
 from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
-from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_starts
-from leaps_mj.sim.arena import load_arena
+from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_episodes
+from leaps_mj.sim.variants import BASE, Variant
 
 RESULT_SCHEMA = 1
 SCHEMA_VERSION_NEURAL = 1  # result.json of the ppo-neural baseline
@@ -52,6 +52,10 @@ class SearchConfig:
     """Held-out starts per corner for the judgement (0: skip it)."""
     workers: int = 0
     """Processes scoring candidates; 0: one per core."""
+    arena: Variant | None = None
+    """The arena variant searched and judged in (None: the packaged arena); with
+    ``fitness.train_on`` goals or layouts, training draws from the cases instead and only the
+    held-out judgement uses it."""
 
     def __post_init__(self) -> None:
         if not self.goals:
@@ -81,10 +85,13 @@ class SearchConfig:
             seed=self.heldout_seed,
             mode=self.fitness.mode,
             goals=self.goals,
+            arena=self.arena,
         )
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        doc = asdict(self)
+        doc["arena"] = self.arena.to_dict() if self.arena is not None else None
+        return doc
 
 
 @dataclass
@@ -92,6 +99,7 @@ class SearchResult:
     config: SearchConfig
     init: str  # "meta-controller" or "prior"
     pairs: list
+    """The training (goal, start) pairs."""
     cem: CEMResult
     final: Found  # after the polish (the CEM best when it was off or found nothing better)
     evaluations: int
@@ -101,6 +109,8 @@ class SearchResult:
     heldout: EvalReport | None = None
     heldout_before_polish: EvalReport | None = None
     sources: dict[str, Any] = field(default_factory=dict)
+    arenas: list = field(default_factory=list)
+    """The arena variant of each training pair (None: the search's arena)."""
 
     @property
     def program(self) -> Program:
@@ -142,16 +152,20 @@ def run_search(
     import torch
 
     t0 = time.perf_counter()
-    layout = load_arena().layout
-    pairs = training_starts(layout, cfg.goals, cfg.fitness)
+    layout = (cfg.arena or BASE).layout
+    pairs, arenas = training_episodes(layout, cfg.goals, cfg.fitness, cfg.arena)
     # The pool forks before this process does any torch work of its own.
-    with FitnessPool(pairs, cfg.fitness, cfg.workers) as pool:
+    with FitnessPool(pairs, cfg.fitness, cfg.workers, arenas) as pool:
         torch.set_num_threads(1)
         if meta_controller is not None and cfg.method == "cem":
             from leaps_mj.sim.observation import ObservationBuilder
 
-            obs = ObservationBuilder(layout)
-            o = np.stack([obs.vector(start, goal) for goal, start in pairs])
+            o = np.stack(
+                [
+                    ObservationBuilder((v or cfg.arena or BASE).layout).vector(start, goal)
+                    for (goal, start), v in zip(pairs, arenas, strict=True)
+                ]
+            )
             init = meta_controller.latents(o).mean(axis=0)
             init_name = "meta-controller"
         else:
@@ -179,6 +193,7 @@ def run_search(
         config=cfg,
         init=init_name,
         pairs=pairs,
+        arenas=arenas,
         cem=result,
         final=final,
         evaluations=evaluations,
@@ -234,7 +249,11 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
         "primitives": r.primitives,
         "seconds": r.seconds,
         "cem_seconds": r.cem.seconds,
-        "training_starts": [{"goal": list(g), "start": list(s)} for g, s in r.pairs],
+        "training_starts": [
+            {"goal": list(g), "start": list(s)}
+            | ({"arena": v.to_dict()} if v is not None and v != r.config.arena else {})
+            for (g, s), v in zip(r.pairs, r.arenas or [None] * len(r.pairs), strict=True)
+        ],
         "heldout": _heldout_json(r.heldout),
         "heldout_before_polish": _heldout_json(r.heldout_before_polish),
         "eval_command": eval_command,

@@ -121,6 +121,7 @@ class Arena:
     def __init__(self, model: mujoco.MjModel, source: str = "<model>"):
         self.model = model
         self.source = source
+        self.variant = None  # the leaps_mj.sim.variants.Variant it was built from, if any
         try:
             self._resolve(model)
         except KeyError as err:
@@ -218,29 +219,46 @@ def build_arena(
     goals: Sequence[tuple[float, float]] | None = None,
     obstacle: Box | None = None,
     base: str | Path | None = None,
+    *,
+    size: tuple[float, float] | None = None,
+    obstacles: Sequence[Box] | None = None,
 ) -> Arena:
-    """An arena variant made in code from the base model (MjSpec), for generalisation tests.
+    """An arena variant made in code from the base model (MjSpec); see also
+    :mod:`leaps_mj.sim.variants`, which builds one from a file.
 
     Args:
         extra_obstacles: Boxes added to the ``obstacles`` body (same class as the base obstacle).
         goals: Replaces the goal corners (the sites random goals are drawn from).
         obstacle: Replaces the central obstacle's centre and half-sizes.
         base: The MJCF file to start from (default: the packaged arena.xml).
+        size: (width, height) of the walled floor, lower-left corner at the origin; walls, floor
+            and the top camera follow. The goal corners move with it unless ``goals`` is given.
+        obstacles: Replaces every obstacle (``obstacle`` and ``extra_obstacles`` then unused).
     """
     spec = load_spec(base)
     height = spec.geom("obstacle").size[2]
-    if obstacle is not None:
+    body, default = spec.body(OBSTACLE_BODY), spec.find_default("obstacle")
+    if obstacles is not None:
+        for g in list(body.geoms):
+            spec.delete(g)
+        extra_obstacles = obstacles
+    elif obstacle is not None:
         g = spec.geom("obstacle")
         g.pos = [obstacle.cx, obstacle.cy, g.pos[2]]
         g.size = [obstacle.hx, obstacle.hy, height]
-    body, default = spec.body(OBSTACLE_BODY), spec.find_default("obstacle")
-    for i, b in enumerate(extra_obstacles, start=1):
+    start = 0 if obstacles is not None else 1
+    for i, b in enumerate(extra_obstacles, start=start):
         body.add_geom(
             default=default,
-            name=f"obstacle_{i}",
+            name="obstacle" if i == 0 else f"obstacle_{i}",
             pos=[b.cx, b.cy, height],
             size=[b.hx, b.hy, height],
         )
+    if size is not None:
+        w, h = (float(v) for v in size)
+        _resize(spec, w, h)
+        if goals is None:
+            goals = [(0.0, 0.0), (0.0, h), (w, 0.0), (w, h)]
     if goals is not None:
         goal_body, goal_default = spec.body(GOAL_BODY), spec.find_default("goal")
         z = spec.site("goal_00").pos[2]
@@ -249,3 +267,20 @@ def build_arena(
         for i, (gx, gy) in enumerate(goals):
             goal_body.add_site(default=goal_default, name=f"goal_{i}", pos=[gx, gy, z])
     return compile_spec(spec, f"variant of {base or asset_path()}")
+
+
+def _resize(spec: mujoco.MjSpec, w: float, h: float) -> None:
+    """Moves the walls' inner faces to x = 0, w and y = 0, h; floor and camera follow."""
+    left, right, bottom, top = (spec.geom(name) for name in WALLS)
+    t, z = left.size[0], left.size[2]  # half thickness, half height
+    reach = 2 * t  # walls overlap at the corners, as in arena.xml
+    left.pos, left.size = [-t, h / 2, z], [t, h / 2 + reach, z]
+    right.pos, right.size = [w + t, h / 2, z], [t, h / 2 + reach, z]
+    bottom.pos, bottom.size = [w / 2, -t, z], [w / 2 + reach, t, z]
+    top.pos, top.size = [w / 2, h + t, z], [w / 2 + reach, t, z]
+    floor = spec.geom("floor")
+    floor.pos = [w / 2, h / 2, floor.pos[2]]
+    floor.size = [w / 2 + reach, h / 2 + reach, floor.size[2]]
+    camera = spec.camera(CAMERA)
+    camera.pos = [w / 2, h / 2, camera.pos[2]]
+    camera.fovy = max(w, h) + 2 * t  # orthographic: the visible height, walls included

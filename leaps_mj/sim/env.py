@@ -17,6 +17,7 @@ from leaps_mj.sim import starts
 from leaps_mj.sim.arena import Arena, facing_error, goal_distance, load_arena
 from leaps_mj.sim.observation import OBS_MODES, ObservationBuilder
 from leaps_mj.sim.primitives import DriveConfig, PrimitiveOutcome, RewardConfig, execute_primitive
+from leaps_mj.sim.variants import sample_free_goal
 
 MOVE_MAX = PARAM_RANGES[Tok.MOVE].hi  # 0.35; the env also accepts shorter moves, down to 0
 TURN_MAX = PARAM_RANGES[Tok.TURN].hi  # 1 rad
@@ -159,7 +160,7 @@ class ArenaEnv(gym.Env):
 
         Options:
             goal: ``[gx, gy]``, any point inside the arena (default: the config's fixed goal,
-                else a corner drawn uniformly).
+                else a corner drawn uniformly, or a free point on a variant with ``free`` goals).
             start: ``[x, y, theta]`` (default: drawn by ``starts.sample_start``, 30% near the
                 obstacle). A start outside the arena, overlapping a wall or the obstacle, or
                 inside the goal region raises ValueError. With a given start and a random goal,
@@ -177,7 +178,12 @@ class ArenaEnv(gym.Env):
             avoid = None
             if given_start is not None:
                 avoid = starts.check_start(given_start, (math.inf, math.inf), self.layout)
-            goal = starts.sample_goal(rng, self.layout, avoid)
+            if self.arena.variant is not None and self.arena.variant.free_goals:
+                goal = sample_free_goal(rng, self.layout)
+                while avoid is not None and self.layout.in_goal(avoid[0], avoid[1], goal):
+                    goal = sample_free_goal(rng, self.layout)
+            else:
+                goal = starts.sample_goal(rng, self.layout, avoid)
         if given_start is not None:
             start = starts.check_start(given_start, goal, self.layout)
         else:

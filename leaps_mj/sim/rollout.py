@@ -12,6 +12,7 @@ from leaps_mj.dsl.interpreter import InterpreterConfig, StepRecord, run_program
 from leaps_mj.dsl.printer import stmt_head, to_text
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim.primitives import REWARD_PARTS, PrimitiveOutcome
+from leaps_mj.sim.variants import Variant, arena_variant
 
 SCHEMA_VERSION = 1
 
@@ -34,6 +35,7 @@ class Trajectory:
         success, crashed: How the episode ended; ``truncated`` when neither and it stopped.
         end: Why the interpreter stopped (EndReason value).
         steps_in_control, steps_outside, tokens_used: The interpreter's counts.
+        arena: The arena variant it ran in (None: the packaged arena), so a replay draws it.
     """
 
     program: str
@@ -52,6 +54,7 @@ class Trajectory:
     steps_in_control: int
     steps_outside: int
     tokens_used: int
+    arena: Variant | None = None
 
     @property
     def steps(self) -> int:
@@ -105,6 +108,8 @@ class Trajectory:
             "rewards": self.rewards.tolist(),
             "reward_parts": {k: v.tolist() for k, v in self.reward_parts.items()},
         }
+        if self.arena is not None:
+            doc["arena"] = self.arena.to_dict()
         if with_trace:
             doc["trace"] = [trace_json(r, self, i) for i, r in enumerate(self.trace or ())]
         return doc
@@ -206,4 +211,5 @@ def rollout(
         steps_in_control=result.steps_in_control,
         steps_outside=result.steps_outside,
         tokens_used=result.tokens_used,
+        arena=arena_variant(env.arena),
     )

@@ -179,3 +179,42 @@ def cem_curves(curves: dict[str, Sequence[dict]], path: str | Path) -> Path:
     right.set_xlabel("iteration")
     right.set_title("best fitness, mean over searches", fontsize=9)
     return _save(fig, path)
+
+
+def generalisation(
+    results: Sequence,
+    path: str | Path,
+    baseline: str | None = None,
+    title: str = "a program found on the corners, tested on ...",
+) -> Path:
+    """One panel per case: its first test layout, the program's path (blue) and the baseline's
+    (orange) from the same start; the title gives both success rates over the whole case."""
+    fig, axes = plt.subplots(1, len(results), figsize=(3.6 * len(results), 3.9), squeeze=False)
+    for ax, r in zip(axes[0], results, strict=True):
+        ex = r.example
+        layout = ex["arena"].layout
+        _arena(ax, layout, {g: "C2" for g in layout.goals})
+        if tuple(ex["goal"]) not in layout.goals:  # a free goal: its own region
+            h = layout.goal_half_size
+            gx, gy = ex["goal"]
+            ax.add_patch(plt.Rectangle((gx - h, gy - h), 2 * h, 2 * h, color="C2", alpha=0.5))
+        for key, colour in (("program", "C0"), ("baseline", "C1")):
+            if ex.get(key) is None:
+                continue
+            poses = np.asarray(ex[key], float).reshape(-1, 3)
+            ok = ex["ok"] if key == "program" else ex["baseline_ok"]
+            ax.plot(poses[:, 0], poses[:, 1], "-" if ok else "--", color=colour, lw=1.4)
+            ax.plot(*poses[0, :2], "o", color="k", ms=4)
+        head = f"{r.name}: program {100 * r.program.success_rate:.0f}%"
+        if r.baseline is not None:
+            head += f", PPO {100 * r.baseline.success_rate:.0f}%"
+        ax.set_title(head, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    handles = [plt.Line2D([], [], color="C0", label="program")]
+    if baseline is not None:
+        handles.append(plt.Line2D([], [], color="C1", label=f"PPO ({baseline})"))
+    handles.append(plt.Line2D([], [], color="k", ls="--", label="missed"))
+    fig.suptitle(title, fontsize=10)
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    return _save(fig, path)

@@ -123,9 +123,12 @@ def _caption(traj: Trajectory, step: int) -> str:
 def render_frames(
     traj: Trajectory, cfg: RenderConfig | None = None, arena: Arena | None = None
 ) -> Iterator[np.ndarray]:
-    """Yields RGB frames (uint8, H x W x 3) replaying ``traj``; the env is not involved."""
+    """Yields RGB frames (uint8, H x W x 3) replaying ``traj``; the env is not involved.
+    ``arena`` defaults to the one the trajectory ran in."""
     cfg = cfg or RenderConfig()
-    painter = _Painter(arena or load_arena(), cfg)
+    if arena is None:
+        arena = traj.arena.arena() if traj.arena is not None else load_arena()
+    painter = _Painter(arena, cfg)
     try:
         poses, steps = frame_poses(traj, cfg.frames_per_step)
         frame = None

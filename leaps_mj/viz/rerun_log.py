@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from leaps_mj.sim.arena import Layout
+from leaps_mj.sim.arena import Layout, load_arena
 from leaps_mj.sim.rollout import Trajectory
 
 APP_ID = "leaps_mj"
@@ -122,12 +122,19 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
 
 
 def write_rrd(
-    trajs: Sequence[Trajectory], path: str | Path, layout: Layout, recording_id: str | None = None
+    trajs: Sequence[Trajectory],
+    path: str | Path,
+    layout: Layout | None = None,
+    recording_id: str | None = None,
 ) -> Path:
     """Writes every episode into one .rrd (``episode_0/...``, ``episode_1/...``); no viewer.
+    ``layout`` defaults to the arena the first trajectory ran in.
 
     The file is written to a temporary name and renamed, so it appears complete or not at all.
     """
+    if layout is None:
+        first = trajs[0].arena if trajs else None
+        layout = first.layout if first is not None else load_arena().layout
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")

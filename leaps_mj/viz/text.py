@@ -114,3 +114,32 @@ def demo_table(rows: Sequence, heldout_per_corner: int) -> list[str]:
             f"{r.mean_return:>7.2f} {r.evaluations:>9} {r.seconds:>5.0f}s"
         )
     return lines
+
+
+def generalise_table(results: Sequence, baseline: str | None) -> list[str]:
+    """The generalisation suite's table: one row per case, the program beside the baseline."""
+
+    def pct(v: float | None) -> str:
+        return "-" if v is None else f"{100 * v:.1f}%"
+
+    def ratio(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}"
+
+    head = f"{'case':<8} {'n':>5}  {'success':>8} {'of bound':>8} {'path':>5}"
+    if baseline is not None:
+        head += f"  | {'PPO':>7} {'of bound':>8} {'path':>5}"
+    lines = [head]
+    for r in results:
+        p = r.program
+        line = (
+            f"{r.name:<8} {p.episodes:>5}  {pct(p.success_rate):>8} "
+            f"{p.mean_return_fraction:>8.3f} {ratio(p.path_ratio):>5}"
+        )
+        if r.baseline is not None:
+            b = r.baseline
+            line += (
+                f"  | {pct(b.success_rate):>7} {b.mean_return_fraction:>8.3f} "
+                f"{ratio(b.path_ratio):>5}"
+            )
+        lines.append(line)
+    return lines

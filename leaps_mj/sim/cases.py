@@ -1,0 +1,176 @@
+"""The generalisation cases: fixed generators of (arena variant, goal, start) episodes.
+
+Each case draws whole episodes from its own random stream, so the same seed gives the same
+layouts, goals and starts to every program and policy judged on it (common random numbers).
+Test episodes (``generalise``) and training episodes (``search --train-on``) come from streams
+tagged apart, so no search ever trains on a test layout.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from leaps_mj.sim.arena import Box
+from leaps_mj.sim.starts import MIN_OBSTACLE_CLEARANCE, sample_start
+from leaps_mj.sim.variants import BASE, Variant, check, sample_free_goal
+
+TEST_STREAM = 0x7E57
+TRAIN_STREAM = 0x7A1C
+"""Training draws use (seed, case, TRAIN_STREAM), test draws (seed, case, TEST_STREAM)."""
+
+
+@dataclass(frozen=True)
+class Episode:
+    arena: Variant
+    goal: tuple[float, float]
+    start: tuple[float, float, float]
+
+
+def _corner(rng: np.random.Generator, v: Variant) -> tuple[float, float]:
+    corners = v.goal_points
+    return corners[int(rng.integers(len(corners)))]
+
+
+def _goals(rng: np.random.Generator) -> Episode:
+    layout = BASE.layout
+    goal = sample_free_goal(rng, layout)
+    return Episode(BASE, goal, sample_start(rng, goal, layout))
+
+
+def _moved(rng: np.random.Generator) -> Episode:
+    cx, cy = 0.5 + rng.uniform(-0.15, 0.15, size=2)
+    sx, sy = rng.uniform(0.12, 0.28, size=2)
+    v = Variant(obstacles=(Box(float(cx), float(cy), sx / 2, sy / 2),), name="moved")
+    goal = _corner(rng, v)
+    return Episode(v, goal, sample_start(rng, goal, v.layout))
+
+
+def _extra(rng: np.random.Generator) -> Episode:
+    boxes = [BASE.obstacles[0]]
+    want = int(rng.integers(1, 4))
+    for _ in range(1000):
+        if len(boxes) == 1 + want:
+            break
+        hx, hy = rng.uniform(0.05, 0.15, size=2) / 2
+        cx, cy = rng.uniform(hx, 1 - hx), rng.uniform(hy, 1 - hy)
+        b = Box(float(cx), float(cy), float(hx), float(hy))
+        # Clear of the goal regions (0.1 around each corner, and a disc's width more) and of
+        # the other boxes by more than the disc, so every gap left is one it fits through.
+        if any(_box_gap(b, Box(gx, gy, 0.1, 0.1)) < 0.05 for gx, gy in BASE.corners):
+            continue
+        if any(_box_gap(b, o) < 0.06 for o in boxes):
+            continue
+        boxes.append(b)
+    v = Variant(obstacles=tuple(boxes), name="extra")
+    goal = _corner(rng, v)
+    return Episode(v, goal, sample_start(rng, goal, v.layout))
+
+
+BIG = Variant(size=(1.5, 1.0), obstacles=(Box(0.75, 0.5, 0.1, 0.1),), name="big")
+
+
+def _big(rng: np.random.Generator) -> Episode:
+    goal = _corner(rng, BIG)
+    return Episode(BIG, goal, sample_start(rng, goal, BIG.layout))
+
+
+PASSAGE_GAP = 0.12
+WALL_THICKNESS = 0.06
+
+
+def _passage(rng: np.random.Generator) -> Episode:
+    """Two blocks make a wall across the straight line from the start to the goal, leaving a
+    PASSAGE_GAP-wide gap (measured along the wall) where the line crosses it."""
+    empty = Variant(obstacles=(), name="passage")
+    for _ in range(1000):
+        goal = _corner(rng, empty)
+        start = sample_start(rng, goal, empty.layout)
+        (sx, sy), (gx, gy) = start[:2], goal
+        if math.hypot(gx - sx, gy - sy) < 0.55:
+            continue
+        mx, my = (sx + gx) / 2, (sy + gy) / 2
+        vertical = abs(gx - sx) >= abs(gy - sy)  # the line runs across x: a wall along y
+        length = float(rng.uniform(0.15, 0.3))
+        t, g = WALL_THICKNESS / 2, PASSAGE_GAP / 2
+        if vertical:
+            y_cross = my
+            lo, hi = max(0.0, y_cross - g - length), min(1.0, y_cross + g + length)
+            boxes = (
+                Box(mx, (lo + y_cross - g) / 2, t, (y_cross - g - lo) / 2),
+                Box(mx, (y_cross + g + hi) / 2, t, (hi - y_cross - g) / 2),
+            )
+        else:
+            x_cross = mx
+            lo, hi = max(0.0, x_cross - g - length), min(1.0, x_cross + g + length)
+            boxes = (
+                Box((lo + x_cross - g) / 2, my, (x_cross - g - lo) / 2, t),
+                Box((x_cross + g + hi) / 2, my, (hi - x_cross - g) / 2, t),
+            )
+        boxes = tuple(b for b in boxes if min(b.hx, b.hy) > 0.01)
+        if len(boxes) < 2 or mx - t < 0 or mx + t > 1 or my - t < 0 or my + t > 1:
+            continue
+        v = Variant(obstacles=boxes, name="passage")
+        layout = v.layout
+        if layout.obstacle_distance(sx, sy) < MIN_OBSTACLE_CLEARANCE:
+            continue
+        if any(_box_gap(b, Box(gx, gy, 0.1, 0.1)) < 0.05 for b in boxes):
+            continue
+        try:
+            check(v)
+        except ValueError:
+            continue
+        return Episode(v, goal, start)
+    raise RuntimeError("passage: no layout found in 1000 draws")
+
+
+def _box_gap(a: Box, b: Box) -> float:
+    """Distance between two boxes' surfaces (0 when they touch or overlap)."""
+    dx = max(abs(a.cx - b.cx) - a.hx - b.hx, 0.0)
+    dy = max(abs(a.cy - b.cy) - a.hy - b.hy, 0.0)
+    return math.hypot(dx, dy)
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    description: str
+    draw: Callable[[np.random.Generator], Episode]
+
+
+CASES: dict[str, Case] = {
+    c.name: c
+    for c in (
+        Case("goals", "goal points uniform over the free space, base layout", _goals),
+        Case("moved", "the block moved up to 0.15 and resized to 0.12-0.28 a side", _moved),
+        Case("extra", "the base layout plus 1-3 boxes 0.05-0.15 a side", _extra),
+        Case("big", "a 1.5 x 1.0 arena, the block in its middle, corner goals", _big),
+        Case("passage", "two blocks leave a 0.12 gap on the straight line to the goal", _passage),
+    )
+}
+TRAIN_ON = ("corners", "goals", "layouts")
+"""What ``search --train-on`` draws its training episodes from: the base arena's corners, the
+``goals`` case, or every case in turn (goals and layouts)."""
+
+
+def episodes(case: str, n: int, seed: int, stream: int = TEST_STREAM) -> list[Episode]:
+    """``n`` episodes of one case from its (seed, case, stream) random stream."""
+    index = list(CASES).index(case)
+    rng = np.random.default_rng([seed, index, stream])
+    draw = CASES[case].draw
+    return [draw(rng) for _ in range(n)]
+
+
+def training_episodes(train_on: str, n: int, seed: int) -> list[Episode]:
+    """``n`` training episodes for ``search --train-on`` (``goals`` or ``layouts``); the cases
+    take turns, so every prefix holds each of them."""
+    if train_on == "goals":
+        return episodes("goals", n, seed, TRAIN_STREAM)
+    if train_on != "layouts":
+        raise ValueError(f"train_on must be one of {TRAIN_ON[1:]}, got {train_on!r}")
+    per = -(-n // len(CASES))
+    drawn = [episodes(c, per, seed, TRAIN_STREAM) for c in CASES]
+    return [drawn[k % len(CASES)][k // len(CASES)] for k in range(n)]

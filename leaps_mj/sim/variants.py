@@ -1,0 +1,295 @@
+"""Arena variants as data: a small JSON or TOML file -> Variant -> compiled Arena.
+
+A variant names the floor's size, its obstacles (axis-aligned boxes) and its goals: fixed points
+(the four corners by default) or ``"free"``, a goal drawn uniformly over the free space for every
+episode. Fields left out are the base arena's (1 x 1, the central 0.2 block, corner goals);
+``"obstacles": []`` is an empty floor. Walls, agent, contacts and rewards are always the base
+arena's. Example::
+
+    {"name": "two blocks", "size": [1.0, 1.0],
+     "obstacles": [{"center": [0.5, 0.3], "size": [0.2, 0.1]},
+                   {"center": [0.3, 0.75], "size": [0.1, 0.1]}],
+     "goals": "corners"}
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from leaps_mj.errors import UserError
+from leaps_mj.sim.arena import Arena, Box, Layout, build_arena, load_arena
+
+GOAL_KINDS = ("corners", "free")
+FREE_GOAL_MARGIN = 0.15
+"""A ``free`` goal keeps at least this distance from every wall and obstacle surface."""
+SIZE_RANGE = (0.3, 5.0)
+MAX_OBSTACLES = 32
+KEYS = ("name", "size", "obstacles", "goals")
+
+
+class VariantError(UserError, ValueError):
+    """A variant file or value that cannot make an arena; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    """An arena layout as data (hashable: arenas are cached per variant).
+
+    Attributes:
+        size: (width, height) of the floor; the walls' inner faces are x = 0, w and y = 0, h.
+        obstacles: Axis-aligned boxes (centre and half-sizes).
+        goals: Fixed goal points, or None for the four corners of the floor.
+        free_goals: Draw each episode's goal uniformly over the free space instead (at least
+            FREE_GOAL_MARGIN from walls and obstacles); the corners stay as markers.
+        name: Shown in tables and figures.
+    """
+
+    size: tuple[float, float] = (1.0, 1.0)
+    obstacles: tuple[Box, ...] = (Box(0.5, 0.5, 0.1, 0.1),)
+    goals: tuple[tuple[float, float], ...] | None = None
+    free_goals: bool = False
+    name: str = field(default="", compare=False)
+
+    @property
+    def corners(self) -> tuple[tuple[float, float], ...]:
+        w, h = self.size
+        return ((0.0, 0.0), (0.0, h), (w, 0.0), (w, h))
+
+    @property
+    def goal_points(self) -> tuple[tuple[float, float], ...]:
+        return self.goals if self.goals is not None else self.corners
+
+    def to_dict(self) -> dict[str, Any]:
+        goals: Any = "free" if self.free_goals else "corners"
+        if self.goals is not None:
+            goals = [list(g) for g in self.goals]
+        return {
+            "name": self.name,
+            "size": list(self.size),
+            "obstacles": [
+                {"center": [b.cx, b.cy], "size": [2 * b.hx, 2 * b.hy]} for b in self.obstacles
+            ],
+            "goals": goals,
+        }
+
+    def arena(self) -> Arena:
+        """The compiled arena (cached per variant)."""
+        return _build(self)
+
+    @property
+    def layout(self) -> Layout:
+        return self.arena().layout
+
+
+BASE = Variant(name="base")
+"""The packaged arena (assets/arena.xml) as a variant."""
+
+
+@functools.lru_cache(maxsize=64)
+def _build(v: Variant) -> Arena:
+    if v == BASE:
+        return load_arena()
+    arena = build_arena(size=v.size, obstacles=v.obstacles, goals=v.goals)
+    arena.variant = v
+    return arena
+
+
+def arena_variant(arena: Arena) -> Variant | None:
+    """The variant an arena was built from; None for the packaged base arena."""
+    v = getattr(arena, "variant", None)
+    return None if v == BASE else v
+
+
+# --- reading and checking ------------------------------------------------------------------------
+
+
+def load_variant(path: str | Path) -> Variant:
+    """Reads a variant file (``.json`` or ``.toml``) and checks it.
+
+    Raises:
+        VariantError: The file is missing, unreadable or not JSON/TOML, or a field is wrong
+            (the message names the file and the field).
+    """
+    path = Path(path)
+    if path.suffix.lower() not in (".json", ".toml"):
+        raise VariantError(f"{path}: an arena variant is a .json or .toml file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise VariantError(f"{path}: no such arena file") from None
+    except IsADirectoryError:
+        raise VariantError(f"{path}: is a directory, not an arena file") from None
+    except UnicodeDecodeError as e:
+        raise VariantError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    try:
+        doc = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+    except json.JSONDecodeError as e:
+        raise VariantError(f"{path}:{e.lineno}:{e.colno}: not JSON ({e.msg})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise VariantError(f"{path}: not TOML ({e})") from None
+    return from_dict(doc, str(path))
+
+
+def from_dict(doc: Any, where: str = "arena") -> Variant:
+    """Builds and checks a variant from its JSON/TOML form (see the module docstring)."""
+    if not isinstance(doc, dict):
+        raise VariantError(f"{where}: an arena variant is a table/object, got {type(doc).__name__}")
+    for key in doc:
+        if key not in KEYS:
+            raise VariantError(f"{where}: unknown field {key!r} (fields: {', '.join(KEYS)})")
+    name = doc.get("name", Path(where).stem if where != "arena" else "")
+    if not isinstance(name, str):
+        raise VariantError(f"{where}: name must be text, got {name!r}")
+    size = _pair(doc.get("size", [1.0, 1.0]), f"{where}: size")
+    for v in size:
+        if not SIZE_RANGE[0] <= v <= SIZE_RANGE[1]:
+            raise VariantError(f"{where}: size {list(size)}: each side must be in {SIZE_RANGE}")
+    raw = doc.get("obstacles", BASE.to_dict()["obstacles"])
+    if not isinstance(raw, list):
+        raise VariantError(f"{where}: obstacles must be a list of boxes")
+    if len(raw) > MAX_OBSTACLES:
+        raise VariantError(f"{where}: obstacles: at most {MAX_OBSTACLES}, got {len(raw)}")
+    obstacles = tuple(_box(o, f"{where}: obstacles[{i}]") for i, o in enumerate(raw))
+    goals_doc = doc.get("goals", "corners")
+    goals, free = None, False
+    if isinstance(goals_doc, str):
+        if goals_doc not in GOAL_KINDS:
+            raise VariantError(
+                f"{where}: goals {goals_doc!r}: a list of [x, y] points or one of {GOAL_KINDS}"
+            )
+        free = goals_doc == "free"
+    elif isinstance(goals_doc, list) and goals_doc:
+        goals = tuple(_pair(g, f"{where}: goals[{i}]") for i, g in enumerate(goals_doc))
+    else:
+        raise VariantError(f"{where}: goals: a non-empty list of [x, y] points, or 'corners'")
+    v = Variant(size=size, obstacles=obstacles, goals=goals, free_goals=free, name=name)
+    check(v, where)
+    return v
+
+
+def check(v: Variant, where: str = "arena") -> None:
+    """Refuses a variant that cannot host an episode, naming the field.
+
+    Raises:
+        VariantError: An obstacle outside the floor or overlapping another, a goal outside the
+            floor or inside an obstacle, or a goal with no free start left around it.
+    """
+    from shapely import box as shp_box
+
+    w, h = v.size
+    boxes = [shp_box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy) for b in v.obstacles]
+    for i, (b, s) in enumerate(zip(v.obstacles, boxes, strict=True)):
+        if b.cx - b.hx < 0 or b.cy - b.hy < 0 or b.cx + b.hx > w or b.cy + b.hy > h:
+            raise VariantError(
+                f"{where}: obstacles[{i}] spans x {b.cx - b.hx:g}..{b.cx + b.hx:g}, "
+                f"y {b.cy - b.hy:g}..{b.cy + b.hy:g}: outside the {w:g} x {h:g} floor"
+            )
+        for j in range(i):
+            if s.intersection(boxes[j]).area > 1e-12:
+                raise VariantError(f"{where}: obstacles[{i}] overlaps obstacles[{j}]")
+    layout = _plain_layout(v)
+    for i, g in enumerate(v.goal_points):
+        if not (0 <= g[0] <= w and 0 <= g[1] <= h):
+            raise VariantError(f"{where}: goals[{i}] {list(g)} is outside the {w:g} x {h:g} floor")
+        if layout.obstacle_distance(*g) <= 0.0:
+            k = min(range(len(v.obstacles)), key=lambda k: v.obstacles[k].distance(*g))
+            raise VariantError(f"{where}: goals[{i}] {list(g)} is inside obstacles[{k}]")
+        if _free_start_area(layout, g) < 1e-4:
+            raise VariantError(
+                f"{where}: goals[{i}] {list(g)}: no free start left (every point of the floor is "
+                f"in the goal region, a wall or within 0.08 of an obstacle)"
+            )
+    if v.free_goals and _free_goal_area(layout) < 1e-4:
+        raise VariantError(
+            f"{where}: goals 'free': no point of the floor keeps {FREE_GOAL_MARGIN} from every "
+            "wall and obstacle"
+        )
+
+
+def _pair(value: Any, where: str) -> tuple[float, float]:
+    if (
+        not isinstance(value, list | tuple)
+        or len(value) != 2
+        or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
+    ):
+        raise VariantError(f"{where}: expected two numbers [a, b], got {value!r}")
+    a, b = float(value[0]), float(value[1])
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise VariantError(f"{where}: expected finite numbers, got {value!r}")
+    return (a, b)
+
+
+def _box(doc: Any, where: str) -> Box:
+    if not isinstance(doc, dict) or set(doc) != {"center", "size"}:
+        raise VariantError(f'{where}: a box is {{"center": [x, y], "size": [w, h]}}, got {doc!r}')
+    cx, cy = _pair(doc["center"], f"{where}.center")
+    sx, sy = _pair(doc["size"], f"{where}.size")
+    if sx <= 0 or sy <= 0:
+        raise VariantError(f"{where}.size {[sx, sy]}: both sides must be > 0")
+    return Box(cx, cy, sx / 2, sy / 2)
+
+
+def _plain_layout(v: Variant) -> Layout:
+    """The variant's Layout without compiling a model (the base arena's radius and goal size)."""
+    base = load_arena().layout
+    return Layout(
+        xmin=0.0,
+        xmax=v.size[0],
+        ymin=0.0,
+        ymax=v.size[1],
+        obstacles=v.obstacles,
+        goals=v.goal_points,
+        goal_half_size=base.goal_half_size,
+        agent_radius=base.agent_radius,
+    )
+
+
+def _free_start_area(layout: Layout, goal: tuple[float, float]) -> float:
+    from shapely import box as shp_box
+    from shapely import union_all
+
+    from leaps_mj.sim.starts import MIN_OBSTACLE_CLEARANCE
+
+    r, g = layout.agent_radius, layout.goal_half_size
+    room = shp_box(layout.xmin + r, layout.ymin + r, layout.xmax - r, layout.ymax - r)
+    taken = [
+        shp_box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy).buffer(MIN_OBSTACLE_CLEARANCE)
+        for b in layout.obstacles
+    ]
+    taken.append(shp_box(goal[0] - g, goal[1] - g, goal[0] + g, goal[1] + g))
+    return float(room.difference(union_all(taken)).area)
+
+
+def _free_goal_area(layout: Layout) -> float:
+    from shapely import box as shp_box
+    from shapely import union_all
+
+    m = FREE_GOAL_MARGIN
+    room = shp_box(layout.xmin + m, layout.ymin + m, layout.xmax - m, layout.ymax - m)
+    if room.is_empty:
+        return 0.0
+    grown = [
+        shp_box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy).buffer(m)
+        for b in layout.obstacles
+    ]
+    return float(room.difference(union_all(grown)).area) if grown else float(room.area)
+
+
+def sample_free_goal(rng: np.random.Generator, layout: Layout) -> tuple[float, float]:
+    """A goal point uniform over the free space: at least FREE_GOAL_MARGIN from every wall and
+    obstacle surface (rejection sampling from ``rng``)."""
+    m = FREE_GOAL_MARGIN
+    for _ in range(100_000):
+        x = float(rng.uniform(layout.xmin + m, layout.xmax - m))
+        y = float(rng.uniform(layout.ymin + m, layout.ymax - m))
+        if layout.obstacle_distance(x, y) >= m:
+            return (x, y)
+    raise RuntimeError("no free goal found in 100000 draws")

@@ -1,0 +1,207 @@
+"""Arena variants as data, shortest paths on any boxes, and the generalisation cases."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from leaps_mj.dsl.parser import parse
+from leaps_mj.search.evaluate import EvalConfig, evaluate, is_blocked, shortest_path
+from leaps_mj.search.paths import goal_box
+from leaps_mj.sim.arena import Box, load_arena
+from leaps_mj.sim.cases import CASES, TRAIN_STREAM, episodes, training_episodes
+from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.rollout import rollout
+from leaps_mj.sim.starts import MIN_OBSTACLE_CLEARANCE, sample_start
+from leaps_mj.sim.variants import BASE, Variant, VariantError, from_dict, load_variant
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "search"))
+from exact_path import RoundedBox, shortest_path_to_box  # noqa: E402
+
+R = 0.02
+TWO = {
+    "name": "two blocks",
+    "size": [1.2, 1.0],
+    "obstacles": [
+        {"center": [0.6, 0.5], "size": [0.2, 0.2]},
+        {"center": [0.25, 0.75], "size": [0.1, 0.14]},
+    ],
+    "goals": [[1.2, 1.0], [0.0, 0.0]],
+}
+
+
+def test_a_variant_round_trips_file_model_layout(tmp_path):
+    (tmp_path / "two.json").write_text(json.dumps(TWO))
+    toml = """name = "two blocks"
+size = [1.2, 1.0]
+goals = [[1.2, 1.0], [0.0, 0.0]]
+[[obstacles]]
+center = [0.6, 0.5]
+size = [0.2, 0.2]
+[[obstacles]]
+center = [0.25, 0.75]
+size = [0.1, 0.14]
+"""
+    (tmp_path / "two.toml").write_text(toml)
+    v = load_variant(tmp_path / "two.json")
+    assert load_variant(tmp_path / "two.toml") == v
+    assert from_dict(v.to_dict()) == v
+    lay = v.arena().layout
+    assert (lay.xmin, lay.xmax, lay.ymin, lay.ymax) == (0.0, 1.2, 0.0, 1.0)
+    assert lay.obstacles == (Box(0.6, 0.5, 0.1, 0.1), Box(0.25, 0.75, 0.05, 0.07))
+    assert lay.goals == ((1.2, 1.0), (0.0, 0.0))
+    assert v.arena().variant == v
+    # Fields left out are the packaged arena's, and that variant is the packaged arena.
+    assert from_dict({}) == BASE
+    assert BASE.arena() is load_arena()
+
+
+def test_a_resized_arena_has_its_walls_where_the_file_says():
+    v = Variant(size=(1.5, 1.0), obstacles=(), name="wide")
+    env = ArenaEnv(obs_mode="vector", arena=v.arena())
+    # Drive east along y = 0.5 from x = 1.2: the wall at x = 1.5 stops the disc at 1.5 - r.
+    t = rollout(parse("MOVE 0.35"), env, start=(1.2, 0.5, 0.0), goal=(0.0, 0.0))
+    assert t.final[0] == pytest.approx(1.5 - R, abs=2e-3)
+    assert t.arena == v  # the trajectory carries its arena
+    assert t.to_json()["arena"]["size"] == [1.5, 1.0]
+
+
+@pytest.mark.parametrize(
+    "doc, message",
+    [
+        (
+            {"obstacles": [TWO["obstacles"][0], {"center": [0.65, 0.55], "size": [0.2, 0.2]}]},
+            r"obstacles\[1\] overlaps obstacles\[0\]",
+        ),
+        ({"goals": [[0.5, 0.5]]}, r"goals\[0\] \[0.5, 0.5\] is inside obstacles\[0\]"),
+        (
+            {"size": [0.3, 0.3], "obstacles": [{"center": [0.15, 0.15], "size": [0.2, 0.2]}]},
+            r"goals\[0\] \[0.0, 0.0\]: no free start left",
+        ),
+        ({"obstacles": [{"center": [0.95, 0.5], "size": [0.2, 0.2]}]}, r"obstacles\[0\] spans"),
+        ({"size": [1, "a"]}, r"size: expected two numbers"),
+        ({"goals": "anywhere"}, r"goals 'anywhere'"),
+        ({"obstacle": []}, r"unknown field 'obstacle'"),
+        ({"obstacles": [{"center": [0.5, 0.5]}]}, r"obstacles\[0\]: a box is"),
+    ],
+)
+def test_bad_variants_name_the_field(doc, message, tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(VariantError, match=message) as err:
+        load_variant(path)
+    assert str(err.value).startswith(str(path))
+
+
+def test_a_file_that_is_not_json_names_line_and_column(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text('{"size": [1, 1],\n "goals": [[1, 1]]\n "x": 1}')
+    with pytest.raises(VariantError, match=r"bad.json:3:2: not JSON"):
+        load_variant(path)
+    with pytest.raises(VariantError, match="a .json or .toml file"):
+        load_variant(tmp_path / "arena.xml")
+
+
+# --- shortest paths --------------------------------------------------------------------------
+
+
+def test_shortest_paths_match_the_exact_one_obstacle_result():
+    lay = load_arena().layout
+    b = lay.obstacles[0]
+    exact = RoundedBox((b.cx - b.hx, b.cy - b.hy), (b.cx + b.hx, b.cy + b.hy), R)
+    rng = np.random.default_rng(3)
+    blocked = 0
+    for k in range(300):
+        goal = lay.goals[k % 4]
+        start = sample_start(rng, goal, lay)
+        box = goal_box(goal, lay)
+        want = shortest_path_to_box(start[:2], box[:2], box[2:], exact)
+        got = shortest_path(start, goal, lay)
+        # The polygon holds the true grown corner: never shorter, at most ~1e-4 per corner.
+        assert want - 1e-9 <= got <= want + 3e-4
+        blocked += is_blocked(start, goal, lay)
+    assert 40 < blocked < 150  # both kinds were exercised
+
+
+def test_a_path_round_a_bar_from_the_wall_matches_the_hand_computation():
+    # A bar [0, 0.7] x [0.45, 0.55] grows out of the left wall: from (0.3, 0.3) to the goal
+    # region [0.2, 0.4] x [0.65, 0.85] the path must go round its right end: tangent to the
+    # grown corner (0.7, 0.45), arc, up the right face (0.1), arc, tangent to (0.4, 0.65).
+    v = Variant(obstacles=(Box(0.35, 0.5, 0.35, 0.05),), goals=((0.3, 0.75),))
+    p, c1, c2, q = (0.3, 0.3), (0.7, 0.45), (0.7, 0.55), (0.4, 0.65)
+    d1, d2 = math.dist(p, c1), math.dist(q, c2)
+    a1 = math.atan2(p[1] - c1[1], p[0] - c1[0]) + math.acos(R / d1)  # tangent point on c1
+    a2 = math.atan2(q[1] - c2[1], q[0] - c2[0]) - math.acos(R / d2)  # tangent point on c2
+    expected = math.sqrt(d1**2 - R**2) + (0 - a1) * R + 0.1 + a2 * R + math.sqrt(d2**2 - R**2)
+    got = shortest_path((*p, 0.0), (0.3, 0.75), v.layout)
+    assert got == pytest.approx(expected, abs=3e-4)
+    # Going left instead would be shorter if the wall were not there.
+    assert got > math.dist(p, (0.0, 0.5)) + math.dist((0.0, 0.5), (0.2, 0.65))
+
+
+def test_a_gap_lets_the_disc_through_only_when_it_is_wider_than_the_disc():
+    def arena(gap: float) -> Variant:
+        half = (1.0 - gap) / 4
+        return Variant(
+            obstacles=(Box(half, 0.5, half, 0.03), Box(1 - half, 0.5, half, 0.03)),
+            goals=((0.5, 1.0),),
+        )
+
+    start, goal = (0.5, 0.2, 0.0), (0.5, 1.0)
+    straight = 0.9 - 0.2 - 0.0  # up to the region's bottom edge y = 0.9
+    assert shortest_path(start, goal, arena(0.06).layout) == pytest.approx(straight, abs=1e-9)
+    assert shortest_path(start, goal, arena(0.03).layout) == math.inf  # walled off wall to wall
+    # The same 0.03 gap with an opening at the right end (x > 0.785): round that end, about
+    # 0.41 to its corner, 0.06 along it and 0.42 to the region.
+    closed = Variant(
+        obstacles=(Box(0.3, 0.5, 0.285, 0.03), Box(0.7, 0.5, 0.085, 0.03)), goals=((0.5, 1.0),)
+    )
+    assert shortest_path(start, goal, closed.layout) == pytest.approx(0.89, abs=0.01)
+
+
+# --- the cases -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_cases_draw_valid_reproducible_episodes(case):
+    eps = episodes(case, 12, seed=5)
+    assert episodes(case, 12, seed=5) == eps
+    for e in eps:
+        lay = e.arena.layout
+        assert lay.obstacle_distance(*e.start[:2]) >= MIN_OBSTACLE_CLEARANCE - 1e-12
+        assert not lay.in_goal(e.start[0], e.start[1], e.goal)
+        assert lay.obstacle_distance(*e.goal) > 0
+        assert math.isfinite(shortest_path(e.start, e.goal, lay))
+    if case in ("moved", "extra", "passage"):
+        assert len({e.arena for e in eps}) == 12  # a layout per episode
+    if case == "passage":
+        for e in eps:
+            assert len(e.arena.obstacles) == 2
+    if case == "big":
+        assert eps[0].arena.size == (1.5, 1.0)
+
+
+def test_training_episodes_never_meet_a_test_layout():
+    train = training_episodes("layouts", 40, seed=0)
+    assert {e.arena.name or "goals" for e in train} >= {"moved", "extra", "big", "passage"}
+    test = [e for c in CASES for e in episodes(c, 40, seed=0)]
+    moving = {e.arena for e in test if e.arena.name in ("moved", "extra", "passage")}
+    assert not moving & {e.arena for e in train}
+    assert not {e.start for e in test} & {e.start for e in train}
+    assert (
+        episodes("moved", 3, 0, TRAIN_STREAM) == [e for e in train if e.arena.name == "moved"][:3]
+    )
+
+
+def test_eval_in_a_variant_with_free_goals():
+    v = from_dict({"goals": "free"})
+    report = evaluate(parse("TURN 0.3; MOVE 0.2"), EvalConfig(per_corner=3, arena=v))
+    doc = report.to_json()
+    assert doc["overall"]["episodes"] == 12 and doc["corners"] == []
+    assert doc["config"]["arena"]["goals"] == "free"
+    assert len({e.goal for e in report.episodes}) == 12

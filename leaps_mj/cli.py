@@ -401,8 +401,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report.to_json()))
     else:
+        n = f"{args.per_corner} starts per corner"
+        if report.free_goals:
+            n = f"{4 * args.per_corner} episodes, each with its own free goal"
         print(
-            f"{args.file}: {args.per_corner} starts per corner, seed {args.seed}, {args.mode} mode"
+            f"{args.file}: {n}, seed {args.seed}, {args.mode} mode"
             + ("" if args.goal == "all" else f", goal {args.goal}")
             + (f", arena {args.arena.name or 'variant'}" if args.arena is not None else "")
         )

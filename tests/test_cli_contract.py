@@ -90,7 +90,7 @@ def test_stdout_on_a_full_device_is_one_line_not_a_traceback():
 # --- program files --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("command", ["check", "simplify", "run", "eval"])
+@pytest.mark.parametrize("command", ["check", "simplify", "run", "eval", "generalise"])
 def test_a_file_that_is_not_utf8(tmp_path, capsys, command):
     bad = tmp_path / "latin1.prog"
     bad.write_bytes(b"MOVE 0.2\n# caf\xe9\n")
@@ -146,6 +146,13 @@ def test_strict_parser_messages(tmp_path, capsys, text, message):
         (["search", "--goal", "1,1", "--out", "o", "--workers", "-1"], "--workers"),
         (["train-ppo", "--out", "o", "--seed", "-1"], "--seed"),
         (["baseline", "random", "--goal", "1,1", "--out", "o", "--budget", "0"], "--budget"),
+        (["generalise", str(SEEK), "--per-case", "0"], "--per-case"),
+        (["generalise", str(SEEK), "--seed", "-3"], "--seed"),
+        (["generalise", str(SEEK), "--figure", "gen.jpg"], "--figure"),
+        (["generalise", str(SEEK), "--cases", "goals,nowhere"], "--cases"),
+        (["search", "--goal", "all", "--out", "o", "--train-on", "mazes"], "--train-on"),
+        (["search", "--goal", "all", "--out", "o", "--arena", "none.json"], "--arena"),
+        (["demo", "--out", "o", "--arena", "arena.xml"], "--arena"),
     ],
 )
 def test_bad_values_are_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, option):

@@ -125,3 +125,30 @@ def test_search_trains_on_layouts_from_streams_the_suite_never_uses(tmp_path):
     }
     assert not test & {tuple(s["start"]) for s in starts}
     assert "--train-on layouts" in (out / "best.prog").read_text()
+
+
+def test_a_search_in_a_variant_records_it_and_its_eval_command_reproduces(files, tmp_path, capsys):
+    _, arena = files
+    out = tmp_path / "s"
+    args = ["search", "--goal", "0,1", "--arena", str(arena), "--out", str(out), "--no-ppo"]
+    tiny = ["--iterations", "1", "--population", "6", "--polish-evals", "0", "--no-video"]
+    tiny += ["--train-per-corner", "3", "--heldout-per-corner", "6", "--no-progress"]
+    assert main([*args, *tiny, "--workers", "1"]) == 0
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["config"]["arena"]["name"] == "extra block"
+    assert json.loads((out / "arena.json").read_text())["obstacles"] == EXTRA["obstacles"]
+    command = doc["eval_command"].split()
+    assert "--arena" in command
+    capsys.readouterr()
+    assert main([*command[1:], "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]
+
+
+def test_the_demos_searches_run_in_its_arena():
+    from leaps_mj.experiments.demo import DemoConfig
+    from leaps_mj.sim.variants import from_dict
+
+    v = from_dict(EXTRA)
+    searches = DemoConfig(arena=v).searches(v.layout.goals)
+    assert len(searches) == 5
+    assert all(c.arena == v and c.heldout_config().arena == v for _, c in searches)

@@ -76,6 +76,8 @@ class Summary:
     path_ratio: float | None  # successful episodes: mean path length / shortest path
     clear_success: float | None  # success rate on starts with a straight path to the goal
     blocked_success: float | None  # success rate on starts that need a detour
+    median_path_ratio: float | None = None  # the same ratio's median: robust to starts that
+    # begin a hair from the goal region, whose tiny shortest path inflates the mean
 
 
 def return_bound(start: tuple[float, ...], goal: tuple[float, float]) -> float:
@@ -164,7 +166,8 @@ def summarize(scores: list[EpisodeScore]) -> Summary:
     rets = np.array([s.episode_return for s in scores])
     fracs = np.array([s.episode_return / s.return_bound for s in scores])
     ok = [s for s in scores if s.success]
-    ratio = float(np.mean([s.path_length / s.shortest_path for s in ok])) if ok else None
+    ratios = [s.path_length / s.shortest_path for s in ok]
+    ratio = float(np.mean(ratios)) if ok else None
 
     def rate(group: list[EpisodeScore]) -> float | None:
         return float(np.mean([s.success for s in group])) if group else None
@@ -178,6 +181,7 @@ def summarize(scores: list[EpisodeScore]) -> Summary:
         path_ratio=ratio,
         clear_success=rate([s for s in scores if not s.blocked]),
         blocked_success=rate([s for s in scores if s.blocked]),
+        median_path_ratio=float(np.median(ratios)) if ok else None,
     )
 
 

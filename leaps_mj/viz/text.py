@@ -90,8 +90,9 @@ def eval_lines(report) -> list[str]:
             f"{s.mean_return_fraction:>8.3f}  {ratio:>13}"
         )
 
-    for goal, s in sorted(report.per_corner().items()):
-        rows.append(row(f"({goal[0]:g}, {goal[1]:g})", s))
+    if not getattr(report, "free_goals", False):  # free goals: one goal per episode
+        for goal, s in sorted(report.per_corner().items()):
+            rows.append(row(f"({goal[0]:g}, {goal[1]:g})", s))
     rows.append(row("overall", report.overall()))
     return rows
 
@@ -117,7 +118,8 @@ def demo_table(rows: Sequence, heldout_per_corner: int) -> list[str]:
 
 
 def generalise_table(results: Sequence, baseline: str | None) -> list[str]:
-    """The generalisation suite's table: one row per case, the program beside the baseline."""
+    """The generalisation suite's table: one row per case, the program beside the baseline
+    (``path``: the median over successful episodes of path length / shortest path)."""
 
     def pct(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f}%"
@@ -133,13 +135,13 @@ def generalise_table(results: Sequence, baseline: str | None) -> list[str]:
         p = r.program
         line = (
             f"{r.name:<8} {p.episodes:>5}  {pct(p.success_rate):>8} "
-            f"{p.mean_return_fraction:>8.3f} {ratio(p.path_ratio):>5}"
+            f"{p.mean_return_fraction:>8.3f} {ratio(p.median_path_ratio):>5}"
         )
         if r.baseline is not None:
             b = r.baseline
             line += (
                 f"  | {pct(b.success_rate):>7} {b.mean_return_fraction:>8.3f} "
-                f"{ratio(b.path_ratio):>5}"
+                f"{ratio(b.median_path_ratio):>5}"
             )
         lines.append(line)
     return lines

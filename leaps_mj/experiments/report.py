@@ -12,6 +12,7 @@ import numpy as np
 
 from leaps_mj.atomic import write_text
 from leaps_mj.experiments.validate import RESULTS, read_results
+from leaps_mj.sim.variants import BASE
 
 COLUMNS = (
     ("vae", "VAE"),
@@ -112,8 +113,10 @@ def table_csv(table: list[VaeRow]) -> str:
 
 
 def write_report(out: Path) -> list[VaeRow]:
-    """Rebuilds ``table.md``, ``table.csv``, ``vae_losses.png`` and ``cem_curves.png`` in ``out``
-    from ``out/results.jsonl``."""
+    """Rebuilds ``table.md``, ``table.csv``, ``vae_losses.png``, ``cem_curves.png``,
+    ``trajectories.png`` (every search's best program from a held-out start, all four goals) and
+    ``ppo_quiver.png`` (final poses of the meta-controllers' own programs) in ``out`` from
+    ``out/results.jsonl``."""
     from leaps_mj.viz import plots
 
     lines = read_results(out / RESULTS, repair=False)  # a report never rewrites the results
@@ -125,4 +128,22 @@ def write_report(out: Path) -> list[VaeRow]:
     curves = {r["unit"]: r["outputs"]["curve"] for r in ok if r["kind"] == "cem"}
     plots.vae_losses(histories, out / "vae_losses.png")
     plots.cem_curves(curves, out / "cem_curves.png")
+    layout = BASE.layout
+    episodes = [e for r in ok if r["kind"] == "cem" for e in r["outputs"].get("episodes", [])]
+    if episodes:
+        n = sum(1 for r in ok if r["kind"] == "cem")
+        title = f"{n} searches: each best program from its first held-out start"
+        plots.trajectories([(title, episodes)], layout, out / "trajectories.png")
+    finals = [f for r in ok if r["kind"] == "ppo" for f in r["outputs"].get("finals", [])]
+    if finals:
+        n = sum(1 for r in ok if r["kind"] == "ppo")
+        wins = np.array([f["success"] for f in finals], bool)
+        plots.final_poses(
+            np.array([f["final"] for f in finals], float),
+            wins,
+            layout,
+            out / "ppo_quiver.png",
+            f"{n} meta-controllers, their own programs on {len(finals)} fresh episodes: "
+            f"{100 * wins.mean():.1f}% success",
+        )
     return table

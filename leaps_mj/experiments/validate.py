@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import tempfile
 import time
 import traceback
@@ -195,12 +196,16 @@ def run_unit(
         raise InjectedFailure(f"{unit_id}: failure injected through {FAIL_UNITS}")
 
     torch.set_num_threads(1)  # one core per worker: workers scale instead of fighting
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for name, data in inputs.items():
             (tmp / name).parent.mkdir(parents=True, exist_ok=True)
             (tmp / name).write_bytes(data)
-        return {"dataset": _dataset, "vae": _vae, "ppo": _ppo, "cem": _cem}[kind](config, tmp)
+        out = {"dataset": _dataset, "vae": _vae, "ppo": _ppo, "cem": _cem}[kind](config, tmp)
+    out["wall_seconds"] = round(time.perf_counter() - t0, 2)
+    out["host"] = socket.gethostname()
+    return out
 
 
 def _files(folder: Path, prefix: str = "") -> dict[str, bytes]:
@@ -259,12 +264,38 @@ def _ppo(c: dict, tmp: Path) -> dict:
     run = train_ppo(vae, tmp / "ppo", cfg, vae_path="vae.pt", progress=False)
     curve = run.card["curve"]
     return {
-        "outputs": {"curve": curve, "seconds": run.card["seconds"]},
+        "outputs": {
+            "curve": curve,
+            "seconds": run.card["seconds"],
+            "finals": _meta_controller_finals(vae, tmp / "ppo", c["seed"]),
+        },
         "files": {
             "checkpoint.zip": (tmp / "ppo" / "checkpoint.zip").read_bytes(),
             "card.json": (tmp / "ppo" / "card.json").read_bytes(),
         },
     }
+
+
+QUIVER_EPISODES = 16
+"""Fresh episodes per meta-controller whose final poses the report's quiver plot shows."""
+
+
+def _meta_controller_finals(vae, ppo_dir: Path, seed: int) -> list[dict]:
+    """Final pose and success of the meta-controller's own program (one latent per start, no
+    search) on QUIVER_EPISODES fresh episodes: the reference's PPO quiver plot."""
+    from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
+    from leaps_mj.search.ppo import load_meta_controller
+
+    mc = load_meta_controller(ppo_dir, vae)
+    env = LatentProgramEnv(vae, LatentEnvConfig(mode=mc.card["config"]["env"]["mode"]))
+    out = []
+    for i in range(QUIVER_EPISODES):
+        obs, _ = env.reset(seed=HELDOUT_SEED + seed % 1000 * QUIVER_EPISODES + i)
+        _, _, _, _, info = env.step(mc.latents(obs[None])[0])
+        out.append(
+            {"final": [round(float(v), 4) for v in info["final"]], "success": info["success"]}
+        )
+    return out
 
 
 def _cem(c: dict, tmp: Path) -> dict:
@@ -274,6 +305,8 @@ def _cem(c: dict, tmp: Path) -> dict:
     from leaps_mj.search.fitness import FitnessConfig
     from leaps_mj.search.ppo import load_meta_controller
     from leaps_mj.search.search import SearchConfig, length, run_search
+    from leaps_mj.sim.env import ArenaEnv
+    from leaps_mj.sim.rollout import rollout
     from leaps_mj.vae.checkpoint import load_vae
 
     vae = load_vae(tmp / "vae.pt")
@@ -296,7 +329,23 @@ def _cem(c: dict, tmp: Path) -> dict:
     hc = EvalConfig(
         per_corner=c["heldout_per_corner"], seed=HELDOUT_SEED, mode="cyclic", goals=goals
     )
-    overall = evaluate(result.program, hc).overall()
+    report = evaluate(result.program, hc)
+    overall = report.overall()
+    # The best program from the first held-out start of each searched corner, for the report's
+    # trajectory plot (poses rounded: the results file stays small).
+    episodes = []
+    for goal in goals:
+        start = next(e.start for e in report.episodes if e.goal == goal)
+        t = rollout(
+            result.program, ArenaEnv(obs_mode="vector"), goal=goal, start=start, mode="cyclic"
+        )
+        episodes.append(
+            {
+                "goal": list(goal),
+                "poses": np.round(t.poses, 4).tolist(),
+                "success": t.success,
+            }
+        )
     return {
         "outputs": {
             "program": to_text(result.program),
@@ -305,6 +354,7 @@ def _cem(c: dict, tmp: Path) -> dict:
             "curve": [asdict(i) for i in result.cem.iterations],
             "evaluations": result.evaluations,
             "heldout": asdict(overall),
+            "episodes": episodes,
             "seconds": result.seconds,
         },
         "files": {"best.prog": (to_text(result.program) + "\n").encode()},
@@ -514,7 +564,12 @@ def run_sweep(
                         tmp = folder / f".{name}.tmp"
                         tmp.write_bytes(data)
                         os.replace(tmp, folder / name)
-                    record |= {"status": "ok", "outputs": res["outputs"]}
+                    record |= {
+                        "status": "ok",
+                        "wall_seconds": res.get("wall_seconds"),
+                        "host": res.get("host"),
+                        "outputs": res["outputs"],
+                    }
                     ok.add(u.id)
                 _append(results_path, record)
             if broken:  # a broken local pool takes no more work: start a fresh one

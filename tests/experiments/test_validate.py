@@ -37,8 +37,16 @@ def sweep(tmp_path_factory):
 def test_quick_sweep_runs_every_unit_once(sweep):
     assert len(UNITS) == 15
     assert sorted(ok_units(sweep)) == sorted(UNITS)
-    for name in ("table.md", "table.csv", "vae_losses.png", "cem_curves.png", "sweep.json"):
+    figures = ("vae_losses.png", "cem_curves.png", "trajectories.png", "ppo_quiver.png")
+    for name in ("table.md", "table.csv", "sweep.json", *figures):
         assert (sweep / name).is_file()
+    lines = {r["unit"]: r for r in read_results(sweep / RESULTS)}
+    # What the trajectory and quiver figures are drawn from travels in the results file.
+    (episode,) = lines["vae0/ppo1/cem0"]["outputs"]["episodes"]  # one corner per search
+    assert len(episode["poses"][0]) == 3 and episode["goal"] in ([0, 0], [0, 1], [1, 0], [1, 1])
+    assert all(r["wall_seconds"] > 0 and r["host"] for r in lines.values())
+    finals = lines["vae1/ppo0"]["outputs"]["finals"]
+    assert len(finals) == 16 and all(len(f["final"]) == 3 for f in finals)
     assert (sweep / "units" / "vae1" / "ppo0" / "cem1" / "best.prog").is_file()
 
 

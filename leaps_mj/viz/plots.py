@@ -218,3 +218,36 @@ def generalisation(
     fig.suptitle(title, fontsize=10)
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     return _save(fig, path)
+
+
+def case_gallery(cases: dict[str, Sequence], path: str | Path) -> Path:
+    """A row per generalisation case, a column per example episode: its layout, start (dot and
+    heading) and goal region (green)."""
+    names = list(cases)
+    cols = max(len(v) for v in cases.values())
+    fig, axes = plt.subplots(
+        len(names), cols, figsize=(2.4 * cols, 2.3 * len(names)), squeeze=False
+    )
+    for row, name in zip(axes, names, strict=True):
+        for k, ax in enumerate(row):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if k >= len(cases[name]):
+                ax.axis("off")
+                continue
+            e = cases[name][k]
+            layout = e.arena.layout
+            _arena(ax, layout, {g: "0.85" for g in layout.goals})
+            h = layout.goal_half_size
+            gx, gy = e.goal
+            ax.add_patch(plt.Rectangle((gx - h, gy - h), 2 * h, 2 * h, color="C2", alpha=0.6))
+            x, y, th = e.start
+            ax.plot(x, y, "o", color="C0", ms=4)
+            ax.annotate(
+                "",
+                xy=(x + 0.08 * np.cos(th), y + 0.08 * np.sin(th)),
+                xytext=(x, y),
+                arrowprops={"arrowstyle": "->", "color": "C0"},
+            )
+        row[0].set_ylabel(name, fontsize=10)
+    return _save(fig, path)

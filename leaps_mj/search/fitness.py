@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from collections.abc import Sequence
@@ -98,7 +99,7 @@ def training_episodes(
     want_blocked = round(n * cfg.blocked_share)
     kinds: dict[bool, list] = {True: [], False: []}
     want = {True: want_blocked, False: n - want_blocked}
-    for e in cases.training_episodes(cfg.train_on, 50 * n, cfg.seed):
+    for e in itertools.islice(cases.iter_training_episodes(cfg.train_on, cfg.seed), 50 * n):
         kind = is_blocked(e.start, e.goal, e.arena.layout)
         if len(kinds[kind]) < want[kind]:
             kinds[kind].append(e)

@@ -8,8 +8,9 @@ tagged apart, so no search ever trains on a test layout.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,13 +165,18 @@ def episodes(case: str, n: int, seed: int, stream: int = TEST_STREAM) -> list[Ep
     return [draw(rng) for _ in range(n)]
 
 
-def training_episodes(train_on: str, n: int, seed: int) -> list[Episode]:
-    """``n`` training episodes for ``search --train-on`` (``goals`` or ``layouts``); the cases
-    take turns, so every prefix holds each of them."""
-    if train_on == "goals":
-        return episodes("goals", n, seed, TRAIN_STREAM)
-    if train_on != "layouts":
+def iter_training_episodes(train_on: str, seed: int) -> Iterator[Episode]:
+    """Training episodes for ``search --train-on`` (``goals`` or ``layouts``), drawn as needed
+    from the cases' training streams; with ``layouts`` the cases take turns, so every prefix
+    holds each of them."""
+    if train_on not in TRAIN_ON[1:]:
         raise ValueError(f"train_on must be one of {TRAIN_ON[1:]}, got {train_on!r}")
-    per = -(-n // len(CASES))
-    drawn = [episodes(c, per, seed, TRAIN_STREAM) for c in CASES]
-    return [drawn[k % len(CASES)][k // len(CASES)] for k in range(n)]
+    names = ["goals"] if train_on == "goals" else list(CASES)
+    rngs = [np.random.default_rng([seed, list(CASES).index(c), TRAIN_STREAM]) for c in names]
+    for k in itertools.count():
+        yield CASES[names[k % len(names)]].draw(rngs[k % len(names)])
+
+
+def training_episodes(train_on: str, n: int, seed: int) -> list[Episode]:
+    """The first ``n`` of :func:`iter_training_episodes`."""
+    return list(itertools.islice(iter_training_episodes(train_on, seed), n))

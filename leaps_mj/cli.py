@@ -335,7 +335,17 @@ def _check_pose_options(args: argparse.Namespace, layout) -> None:
     try:
         if args.start is not None:
             far = (math.inf, math.inf)  # a random goal avoids the start's corner
-            starts.check_start(args.start, goal if goal is not None else far, layout)
+            start = starts.check_start(args.start, goal if goal is not None else far, layout)
+            if goal is None:  # a random goal is drawn from those whose region misses the start
+                import numpy as np
+
+                variant = getattr(args, "arena", None)
+                if variant is not None and variant.free_goals:
+                    from leaps_mj.sim.variants import free_goal_avoiding
+
+                    free_goal_avoiding(np.random.default_rng(0), layout, start)
+                else:
+                    starts.sample_goal(np.random.default_rng(0), layout, start)
     except ValueError as e:
         raise UsageError(f"leaps-mj run: --start {_pair(args.start)}: {e}") from e
 
@@ -653,7 +663,8 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
             choices=("corners", "goals", "layouts"),
             default="corners",
             help="training episodes: the arena's corners (default), goals anywhere, or every "
-            "generalisation case in turn (see leaps-mj generalise)",
+            "generalisation case in turn (see leaps-mj generalise); --goal then names the "
+            "corners of the held-out judgement",
         )
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -819,6 +830,11 @@ def _search_config(args: argparse.Namespace, method: str):
     from leaps_mj.search.search import SearchConfig
 
     goals = _corners(args)
+    if getattr(args, "train_on", "corners") != "corners" and args.arena is not None:
+        raise UsageError(
+            f"leaps-mj {args.command}: --train-on {args.train_on} draws its own layouts and "
+            "goals; --arena goes with --train-on corners"
+        )
     cem_over = {
         "iterations": args.iterations,
         "population": args.population,

@@ -152,3 +152,33 @@ def test_the_demos_searches_run_in_its_arena():
     searches = DemoConfig(arena=v).searches(v.layout.goals)
     assert len(searches) == 5
     assert all(c.arena == v and c.heldout_config().arena == v for _, c in searches)
+
+
+@pytest.mark.parametrize(
+    "arena, start, message",
+    [
+        ({"goals": [[0.2, 0.8]]}, "0.2,0.75,0", "lies in every goal region"),
+        (
+            {"size": [0.5, 0.5], "obstacles": [], "goals": "free"},
+            "0.25,0.25,0",
+            "lies in the goal region of every free goal drawn",
+        ),
+    ],
+)
+def test_a_start_no_random_goal_can_avoid_is_one_line(
+    files, tmp_path, capsys, arena, start, message
+):
+    prog, _ = files
+    path = tmp_path / "a.json"
+    path.write_text(json.dumps(arena))
+    assert main(["run", str(prog), "--arena", str(path), "--start", start]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--start" in err and message in err
+
+
+def test_train_on_layouts_refuses_an_arena(files, tmp_path, capsys):
+    _, arena = files
+    args = ["search", "--goal", "all", "--train-on", "layouts", "--arena", str(arena)]
+    assert main([*args, "--out", str(tmp_path / "s")]) == 2
+    assert "--arena goes with --train-on corners" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()

@@ -217,7 +217,11 @@ class EvalReport:
             if not self.free_goals
             else [],
             "overall": asdict(self.overall()),
-            "episodes": [asdict(s) for s in self.episodes],
+            # A walled-off start has no path: null, as JSON has no infinity.
+            "episodes": [
+                asdict(s) | ({"shortest_path": None} if math.isinf(s.shortest_path) else {})
+                for s in self.episodes
+            ],
         }
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_all_start_methods, get_context
@@ -21,7 +21,7 @@ from leaps_mj.sim import cases
 from leaps_mj.sim.arena import Layout
 from leaps_mj.sim.cases import TRAIN_ON
 from leaps_mj.sim.starts import sample_start
-from leaps_mj.sim.variants import Variant
+from leaps_mj.sim.variants import Variant, sample_free_goal
 
 TRAIN_STREAM = 0x7A1
 """Training starts come from (seed, corner, TRAIN_STREAM) streams; the ``eval`` yardstick draws
@@ -90,35 +90,68 @@ def training_episodes(
     arena: Variant | None = None,
 ) -> tuple[list[Pair], list[Variant | None]]:
     """The training (goal, start) pairs and the arena of each (None: ``arena``'s, the packaged
-    one when that is None too). ``corners``: :func:`training_starts` in ``layout``; ``goals``
-    and ``layouts``: ``per_corner`` x 4 episodes of the generalisation cases from training
-    streams, ``blocked_share`` of them blocked, cases taking turns."""
-    if cfg.train_on == "corners":
+    one when that is None too). ``corners``: :func:`training_starts` in ``layout`` (on a variant
+    with free goals, ``per_corner`` x 4 episodes each with its own free goal); ``goals`` and
+    ``layouts``: ``per_corner`` x 4 episodes of the generalisation cases from training streams,
+    cases taking turns. ``blocked_share`` of them blocked wherever the layouts have that many."""
+    if cfg.train_on == "corners" and not (arena is not None and arena.free_goals):
         return training_starts(layout, goals, cfg), [arena] * (cfg.per_corner * len(goals))
+    if cfg.train_on == "corners":
+        rng = np.random.default_rng([cfg.seed, FREE_GOAL_TRAIN_STREAM])
+
+        def draw() -> Iterator[cases.Episode]:
+            while True:
+                goal = sample_free_goal(rng, layout)
+                yield cases.Episode(arena, goal, sample_start(rng, goal, layout))
+
+        draws = draw()
+    else:
+        draws = cases.iter_training_episodes(cfg.train_on, cfg.seed)
     n = cfg.per_corner * 4
-    want_blocked = round(n * cfg.blocked_share)
+    chosen = _stratified(
+        draws, n, cfg.blocked_share, lambda e: is_blocked(e.start, e.goal, e.arena.layout)
+    )
+    return [(e.goal, e.start) for e in chosen], [e.arena for e in chosen]
+
+
+FREE_GOAL_TRAIN_STREAM = 0xF6EE7A1
+"""Training episodes on a variant with free goals come from (seed, FREE_GOAL_TRAIN_STREAM); its
+held-out judgement draws from (seed, 0xF6EE)."""
+
+
+def _stratified(draws: Iterator, n: int, share: float, blocked: Callable) -> list:
+    """``n`` draws, ``round(n * share)`` of them blocked, interleaved so that every prefix keeps
+    the share. A layout that has too few blocked starts (none, on an empty floor) gives up on
+    the share after 20 x n draws and fills the rest with clear ones.
+
+    Raises:
+        RuntimeError: Not even clear draws fill ``n`` in 1,000 x n draws.
+    """
+    want_blocked = round(n * share)
     kinds: dict[bool, list] = {True: [], False: []}
     want = {True: want_blocked, False: n - want_blocked}
-    for e in itertools.islice(cases.iter_training_episodes(cfg.train_on, cfg.seed), 50 * n):
-        kind = is_blocked(e.start, e.goal, e.arena.layout)
+    for k, item in enumerate(itertools.islice(draws, 1000 * n)):
+        if k == 20 * n and len(kinds[True]) < want[True]:  # so few blocked starts: take clear
+            want = {True: len(kinds[True]), False: n - len(kinds[True])}
+        kind = blocked(item)
         if len(kinds[kind]) < want[kind]:
-            kinds[kind].append(e)
+            kinds[kind].append(item)
         if all(len(kinds[k]) == want[k] for k in kinds):
             break
     else:
-        raise RuntimeError(f"could not draw {n} training episodes ({cfg.train_on})")
+        raise RuntimeError(f"could not draw {n} training starts")
     order = sorted(
-        [((i + 0.5) / max(want[k], 1), not k, e) for k in kinds for i, e in enumerate(kinds[k])],
+        [((i + 0.5) / max(want[k], 1), not k, p) for k in kinds for i, p in enumerate(kinds[k])],
         key=lambda t: (t[0], t[1]),
     )
-    chosen = [e for *_, e in order]
-    return [(e.goal, e.start) for e in chosen], [e.arena for e in chosen]
+    return [p for *_, p in order]
 
 
 def training_starts(
     layout: Layout, goals: Sequence[tuple[float, float]], cfg: FitnessConfig
 ) -> list[Pair]:
-    """(goal, start) pairs: ``per_corner`` per goal, ``blocked_share`` of them blocked.
+    """(goal, start) pairs: ``per_corner`` per goal, ``blocked_share`` of them blocked (as many
+    as the layout has: see :func:`_stratified`).
 
     Each corner draws from its own stream, rejecting starts of the kind already filled, so a
     corner's starts do not depend on which other corners are searched. The list interleaves the
@@ -127,30 +160,18 @@ def training_starts(
     """
     per_goal: list[list[Pair]] = []
     for goal in goals:
-        c = layout.goals.index(tuple(goal))
-        rng = np.random.default_rng([cfg.seed, c, TRAIN_STREAM])
-        want_blocked = round(cfg.per_corner * cfg.blocked_share)
-        kinds: dict[bool, list[Pair]] = {True: [], False: []}
-        want = {True: want_blocked, False: cfg.per_corner - want_blocked}
-        for _ in range(1000 * cfg.per_corner):
-            if all(len(kinds[k]) == want[k] for k in kinds):
-                break
-            start = sample_start(rng, tuple(goal), layout)
-            kind = is_blocked(start, tuple(goal), layout)
-            if len(kinds[kind]) < want[kind]:
-                kinds[kind].append((tuple(goal), start))
-        else:
-            raise RuntimeError(f"could not draw {cfg.per_corner} training starts for {goal}")
-        # Interleave blocked and clear so that every prefix keeps the share.
-        order = sorted(
-            [
-                ((i + 0.5) / max(want[k], 1), not k, p)
-                for k in kinds
-                for i, p in enumerate(kinds[k])
-            ],
-            key=lambda t: (t[0], t[1]),
+        goal = tuple(goal)
+        rng = np.random.default_rng([cfg.seed, layout.goals.index(goal), TRAIN_STREAM])
+
+        def draw(goal=goal, rng=rng) -> Iterator[Pair]:
+            while True:
+                yield (goal, sample_start(rng, goal, layout))
+
+        per_goal.append(
+            _stratified(
+                draw(), cfg.per_corner, cfg.blocked_share, lambda p: is_blocked(p[1], p[0], layout)
+            )
         )
-        per_goal.append([p for *_, p in order])
     return [per_goal[g][i] for i in range(cfg.per_corner) for g in range(len(goals))]
 
 

@@ -39,20 +39,27 @@ def goal_box(goal: tuple[float, float], layout: Layout) -> tuple[float, float, f
     )
 
 
+def free_space(layout: Layout):
+    """Where the disc's centre may be: the floor shrunk by the agent's radius minus every
+    obstacle grown by it (a shapely Polygon or MultiPolygon; round corners as polygons that
+    contain the arcs)."""
+    r = layout.agent_radius
+    room = shapely.box(layout.xmin + r, layout.ymin + r, layout.xmax - r, layout.ymax - r)
+    grow = r / math.cos(math.pi / (4 * QUAD_SEGS))  # vertices outside: edges touch the arc
+    grown = [
+        shapely.box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy).buffer(
+            grow, quad_segs=QUAD_SEGS
+        )
+        for b in layout.obstacles
+    ]
+    return room.difference(shapely.union_all(grown)) if grown else room
+
+
 class PathMap:
     """The free space of one layout and the visibility graph of its vertices."""
 
     def __init__(self, layout: Layout):
-        r = layout.agent_radius
-        room = shapely.box(layout.xmin + r, layout.ymin + r, layout.xmax - r, layout.ymax - r)
-        grow = r / math.cos(math.pi / (4 * QUAD_SEGS))  # vertices outside: edges touch the arc
-        grown = [
-            shapely.box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy).buffer(
-                grow, quad_segs=QUAD_SEGS
-            )
-            for b in layout.obstacles
-        ]
-        self.free = room.difference(shapely.union_all(grown)) if grown else room
+        self.free = free_space(layout)
         self.inside = self.free.buffer(EPS)
         shapely.prepare(self.inside)
         self.nodes = self._vertices()
@@ -89,6 +96,8 @@ class PathMap:
         sink = len(self.nodes)
         for k in np.flatnonzero(direct):
             g.add_edge(int(k), sink, weight=float(np.hypot(*(self.nodes[k] - near[k]))))
+        if sink not in g:  # no vertex sees the region: nothing reaches it
+            return np.full(len(self.nodes), math.inf)
         dist = nx.single_source_dijkstra_path_length(g, sink, weight="weight")
         return np.array([dist.get(k, math.inf) for k in range(len(self.nodes))])
 

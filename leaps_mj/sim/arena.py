@@ -266,7 +266,18 @@ def build_arena(
             spec.delete(site)
         for i, (gx, gy) in enumerate(goals):
             goal_body.add_site(default=goal_default, name=f"goal_{i}", pos=[gx, gy, z])
-    return compile_spec(spec, f"variant of {base or asset_path()}")
+    arena = compile_spec(spec, f"variant of {base or asset_path()}")
+    lay = arena.layout
+    if base is None:  # the packaged floor starts at the origin: describe the arena as data
+        from leaps_mj.sim.variants import Variant
+
+        arena.variant = Variant(
+            size=(lay.xmax, lay.ymax),
+            obstacles=lay.obstacles,
+            goals=None if goals is None and size is not None else lay.goals,
+            name="built in code",
+        )
+    return arena
 
 
 def _resize(spec: mujoco.MjSpec, w: float, h: float) -> None:

@@ -3,7 +3,8 @@
 Each case draws whole episodes from its own random stream, so the same seed gives the same
 layouts, goals and starts to every program and policy judged on it (common random numbers).
 Test episodes (``generalise``) and training episodes (``search --train-on``) come from streams
-tagged apart, so no search ever trains on a test layout.
+tagged apart, so no search ever trains on a test episode (``goals`` and ``big`` have one
+layout each: there only goals and starts differ; the other cases draw a layout per episode).
 """
 
 from __future__ import annotations
@@ -64,6 +65,10 @@ def _extra(rng: np.random.Generator) -> Episode:
         if any(_box_gap(b, Box(gx, gy, 0.1, 0.1)) < 0.05 for gx, gy in BASE.corners):
             continue
         if any(_box_gap(b, o) < 0.06 for o in boxes):
+            continue
+        try:  # no pocket of free space walled off from a goal
+            check(Variant(obstacles=(*boxes, b)))
+        except ValueError:
             continue
         boxes.append(b)
     v = Variant(obstacles=tuple(boxes), name="extra")

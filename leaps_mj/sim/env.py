@@ -17,7 +17,7 @@ from leaps_mj.sim import starts
 from leaps_mj.sim.arena import Arena, facing_error, goal_distance, load_arena
 from leaps_mj.sim.observation import OBS_MODES, ObservationBuilder
 from leaps_mj.sim.primitives import DriveConfig, PrimitiveOutcome, RewardConfig, execute_primitive
-from leaps_mj.sim.variants import sample_free_goal
+from leaps_mj.sim.variants import free_goal_avoiding
 
 MOVE_MAX = PARAM_RANGES[Tok.MOVE].hi  # 0.35; the env also accepts shorter moves, down to 0
 TURN_MAX = PARAM_RANGES[Tok.TURN].hi  # 1 rad
@@ -179,9 +179,7 @@ class ArenaEnv(gym.Env):
             if given_start is not None:
                 avoid = starts.check_start(given_start, (math.inf, math.inf), self.layout)
             if self.arena.variant is not None and self.arena.variant.free_goals:
-                goal = sample_free_goal(rng, self.layout)
-                while avoid is not None and self.layout.in_goal(avoid[0], avoid[1], goal):
-                    goal = sample_free_goal(rng, self.layout)
+                goal = free_goal_avoiding(rng, self.layout, avoid)
             else:
                 goal = starts.sample_goal(rng, self.layout, avoid)
         if given_start is not None:

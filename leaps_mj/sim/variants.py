@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from leaps_mj.errors import UserError
+from leaps_mj.errors import UserError, clip_text
 from leaps_mj.sim.arena import Arena, Box, Layout, build_arena, load_arena
 
 GOAL_KINDS = ("corners", "free")
@@ -32,6 +32,8 @@ FREE_GOAL_MARGIN = 0.15
 """A ``free`` goal keeps at least this distance from every wall and obstacle surface."""
 SIZE_RANGE = (0.3, 5.0)
 MAX_OBSTACLES = 32
+MAX_GOALS = 64
+MAX_FILE_BYTES = 1_000_000
 KEYS = ("name", "size", "obstacles", "goals")
 
 
@@ -93,9 +95,15 @@ BASE = Variant(name="base")
 """The packaged arena (assets/arena.xml) as a variant."""
 
 
-@functools.lru_cache(maxsize=64)
 def _build(v: Variant) -> Arena:
-    if v == BASE:
+    # Keyed by the name too (equality leaves it out): an arena records the variant it was
+    # built from, name included, whatever was built before it.
+    return _build_named(v, v.name)
+
+
+@functools.lru_cache(maxsize=64)
+def _build_named(v: Variant, name: str) -> Arena:
+    if v == BASE and name in ("", BASE.name):
         return load_arena()
     arena = build_arena(size=v.size, obstacles=v.obstacles, goals=v.goals)
     arena.variant = v
@@ -104,8 +112,7 @@ def _build(v: Variant) -> Arena:
 
 def arena_variant(arena: Arena) -> Variant | None:
     """The variant an arena was built from; None for the packaged base arena."""
-    v = getattr(arena, "variant", None)
-    return None if v == BASE else v
+    return getattr(arena, "variant", None)
 
 
 # --- reading and checking ------------------------------------------------------------------------
@@ -122,6 +129,8 @@ def load_variant(path: str | Path) -> Variant:
     if path.suffix.lower() not in (".json", ".toml"):
         raise VariantError(f"{path}: an arena variant is a .json or .toml file")
     try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise VariantError(f"{path}: larger than {MAX_FILE_BYTES} bytes: not an arena file")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise VariantError(f"{path}: no such arena file") from None
@@ -129,12 +138,18 @@ def load_variant(path: str | Path) -> Variant:
         raise VariantError(f"{path}: is a directory, not an arena file") from None
     except UnicodeDecodeError as e:
         raise VariantError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise VariantError(f"{path}: cannot read it ({e.strerror})") from None
     try:
         doc = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
     except json.JSONDecodeError as e:
         raise VariantError(f"{path}:{e.lineno}:{e.colno}: not JSON ({e.msg})") from None
     except tomllib.TOMLDecodeError as e:
         raise VariantError(f"{path}: not TOML ({e})") from None
+    except RecursionError:
+        raise VariantError(f"{path}: nested too deeply to be an arena file") from None
+    except ValueError as e:  # e.g. an integer beyond Python's digit limit
+        raise VariantError(f"{path}: not a valid file ({clip_text(str(e))})") from None
     return from_dict(doc, str(path))
 
 
@@ -167,7 +182,12 @@ def from_dict(doc: Any, where: str = "arena") -> Variant:
             )
         free = goals_doc == "free"
     elif isinstance(goals_doc, list) and goals_doc:
+        if len(goals_doc) > MAX_GOALS:
+            raise VariantError(f"{where}: goals: at most {MAX_GOALS} points, got {len(goals_doc)}")
         goals = tuple(_pair(g, f"{where}: goals[{i}]") for i, g in enumerate(goals_doc))
+        for i, g in enumerate(goals):
+            if g in goals[:i]:
+                raise VariantError(f"{where}: goals[{i}] {list(g)} repeats goals[{goals.index(g)}]")
     else:
         raise VariantError(f"{where}: goals: a non-empty list of [x, y] points, or 'corners'")
     v = Variant(size=size, obstacles=obstacles, goals=goals, free_goals=free, name=name)
@@ -196,22 +216,58 @@ def check(v: Variant, where: str = "arena") -> None:
             if s.intersection(boxes[j]).area > 1e-12:
                 raise VariantError(f"{where}: obstacles[{i}] overlaps obstacles[{j}]")
     layout = _plain_layout(v)
+    need = min_area(layout)
     for i, g in enumerate(v.goal_points):
         if not (0 <= g[0] <= w and 0 <= g[1] <= h):
             raise VariantError(f"{where}: goals[{i}] {list(g)} is outside the {w:g} x {h:g} floor")
         if layout.obstacle_distance(*g) <= 0.0:
             k = min(range(len(v.obstacles)), key=lambda k: v.obstacles[k].distance(*g))
             raise VariantError(f"{where}: goals[{i}] {list(g)} is inside obstacles[{k}]")
-        if _free_start_area(layout, g) < 1e-4:
+        _check_goal_starts(layout, g, f"{where}: goals[{i}] {list(g)}", need)
+    if v.free_goals:
+        if _free_goal_area(layout) < need:
             raise VariantError(
-                f"{where}: goals[{i}] {list(g)}: no free start left (every point of the floor is "
-                f"in the goal region, a wall or within 0.08 of an obstacle)"
+                f"{where}: goals 'free': too little of the floor keeps {FREE_GOAL_MARGIN} from "
+                "every wall and obstacle to draw goals from"
             )
-    if v.free_goals and _free_goal_area(layout) < 1e-4:
+        rng = np.random.default_rng(0)  # goals spread over the free space, the same every time
+        for _ in range(16):
+            g = sample_free_goal(rng, layout)
+            _check_goal_starts(
+                layout, g, f"{where}: goals 'free' (e.g. [{g[0]:.3f}, {g[1]:.3f}])", need
+            )
+
+
+def min_area(layout: Layout) -> float:
+    """The least free area a variant must leave for starts or free goals: rejection sampling
+    over the whole floor finds it in about 1,000 draws."""
+    return max(1e-4, 1e-3 * (layout.xmax - layout.xmin) * (layout.ymax - layout.ymin))
+
+
+def _check_goal_starts(layout: Layout, goal: tuple[float, float], what: str, need: float) -> None:
+    """A goal must leave room for starts, and every start must be able to reach its region."""
+    from shapely import box as shp_box
+
+    from leaps_mj.search.paths import free_space, goal_box
+
+    starts = _start_region(layout, goal)
+    if starts.area < need:
         raise VariantError(
-            f"{where}: goals 'free': no point of the floor keeps {FREE_GOAL_MARGIN} from every "
-            "wall and obstacle"
+            f"{what}: no free start left (every point of the floor is in the goal region, "
+            "a wall or within 0.08 of an obstacle)"
         )
+    target = shp_box(*goal_box(goal, layout))
+    free = free_space(layout)
+    parts = getattr(free, "geoms", [free])
+    if not any(p.intersects(target) for p in parts):
+        raise VariantError(f"{what}: obstacles cover its whole goal region")
+    for p in parts:
+        cut = p.intersection(starts)
+        if cut.area > 1e-9 and not p.intersects(target):
+            x, y = cut.representative_point().coords[0]
+            raise VariantError(
+                f"{what}: obstacles wall it off from the starts around ({x:.3f}, {y:.3f})"
+            )
 
 
 def _pair(value: Any, where: str) -> tuple[float, float]:
@@ -221,7 +277,10 @@ def _pair(value: Any, where: str) -> tuple[float, float]:
         or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
     ):
         raise VariantError(f"{where}: expected two numbers [a, b], got {value!r}")
-    a, b = float(value[0]), float(value[1])
+    try:
+        a, b = float(value[0]), float(value[1])
+    except OverflowError:
+        a = b = math.inf
     if not (math.isfinite(a) and math.isfinite(b)):
         raise VariantError(f"{where}: expected finite numbers, got {value!r}")
     return (a, b)
@@ -252,7 +311,8 @@ def _plain_layout(v: Variant) -> Layout:
     )
 
 
-def _free_start_area(layout: Layout, goal: tuple[float, float]) -> float:
+def _start_region(layout: Layout, goal: tuple[float, float]):
+    """Where sample_start may put a start for ``goal`` (shapely geometry)."""
     from shapely import box as shp_box
     from shapely import union_all
 
@@ -265,7 +325,7 @@ def _free_start_area(layout: Layout, goal: tuple[float, float]) -> float:
         for b in layout.obstacles
     ]
     taken.append(shp_box(goal[0] - g, goal[1] - g, goal[0] + g, goal[1] + g))
-    return float(room.difference(union_all(taken)).area)
+    return room.difference(union_all(taken))
 
 
 def _free_goal_area(layout: Layout) -> float:
@@ -281,6 +341,21 @@ def _free_goal_area(layout: Layout) -> float:
         for b in layout.obstacles
     ]
     return float(room.difference(union_all(grown)).area) if grown else float(room.area)
+
+
+def free_goal_avoiding(
+    rng: np.random.Generator, layout: Layout, start: tuple[float, ...] | None
+) -> tuple[float, float]:
+    """A free goal whose region does not hold ``start`` (any free goal when it is None).
+
+    Raises:
+        ValueError: 1,000 draws all put the start in the goal region (a floor too small).
+    """
+    for _ in range(1000):
+        goal = sample_free_goal(rng, layout)
+        if start is None or not layout.in_goal(start[0], start[1], goal):
+            return goal
+    raise ValueError(f"start {tuple(start)} lies in the goal region of every free goal drawn")
 
 
 def sample_free_goal(rng: np.random.Generator, layout: Layout) -> tuple[float, float]:

@@ -205,3 +205,63 @@ def test_eval_in_a_variant_with_free_goals():
     assert doc["overall"]["episodes"] == 12 and doc["corners"] == []
     assert doc["config"]["arena"]["goals"] == "free"
     assert len({e.goal for e in report.episodes}) == 12
+
+
+@pytest.mark.parametrize(
+    "doc, message",
+    [
+        (  # the goal point is free, its whole region is within the agent's radius of the box
+            {"obstacles": [{"center": [0.1, 0.1], "size": [0.195, 0.195]}], "goals": [[0, 0]]},
+            r"goals\[0\] \[0.0, 0.0\]: obstacles cover its whole goal region",
+        ),
+        (  # two touching boxes close the (0, 0) corner off from the rest of the floor
+            {
+                "obstacles": [
+                    {"center": [0.15, 0.35], "size": [0.3, 0.04]},
+                    {"center": [0.35, 0.185], "size": [0.04, 0.37]},
+                ]
+            },
+            r"goals\[0\] \[0.0, 0.0\]: obstacles wall it off from the starts around",
+        ),
+        (  # no point keeps 0.15 from both the walls and a 0.7 block
+            {"obstacles": [{"center": [0.5, 0.5], "size": [0.7, 0.7]}], "goals": "free"},
+            r"goals 'free': too little of the floor keeps 0.15",
+        ),
+        ({"size": [10**400, 1]}, r"size: expected finite numbers"),
+        ({"goals": [[1, 1], [1, 1]]}, r"goals\[1\] \[1.0, 1.0\] repeats goals\[0\]"),
+    ],
+)
+def test_variants_that_no_episode_could_use_are_refused(doc, message):
+    with pytest.raises(VariantError, match=message):
+        from_dict(doc)
+
+
+def test_files_no_parser_should_choke_on_are_named(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(VariantError, match="deep.json: nested too deeply"):
+        load_variant(deep)
+    digits = tmp_path / "digits.json"
+    digits.write_text('{"size": [' + "1" * 5000 + ", 1]}")
+    with pytest.raises(VariantError, match="digits.json: not a valid file"):
+        load_variant(digits)
+
+
+def test_an_empty_floor_still_gets_training_starts():
+    from leaps_mj.search.fitness import FitnessConfig, training_starts
+
+    lay = from_dict({"obstacles": []}).layout
+    pairs = training_starts(lay, lay.goals[:1], FitnessConfig(per_corner=8))
+    assert len(pairs) == 8 and not any(is_blocked(s, g, lay) for g, s in pairs)
+
+
+def test_an_arena_records_the_variant_it_was_built_from_name_included():
+    a = Variant(obstacles=(), name="first").arena()
+    b = Variant(obstacles=(), name="second").arena()
+    assert (a.variant.name, b.variant.name) == ("first", "second")
+    assert Variant(name="my copy of the base").arena().variant.name == "my copy of the base"
+    from leaps_mj.sim.arena import build_arena
+
+    built = build_arena(extra_obstacles=[Box(0.2, 0.8, 0.05, 0.05)])
+    t = rollout(parse("MOVE 0.1"), ArenaEnv(obs_mode="vector", arena=built), seed=0)
+    assert t.arena is not None and t.arena.obstacles[1] == Box(0.2, 0.8, 0.05, 0.05)

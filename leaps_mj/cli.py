@@ -1078,7 +1078,9 @@ def _add_generalise(p: argparse.ArgumentParser) -> None:
     from leaps_mj.sim.cases import CASES
 
     p.add_argument("file", help="program file")
-    p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
+    p.add_argument(
+        "--mode", choices=("once", "cyclic"), default="cyclic", help="program semantics (cyclic)"
+    )
     g = p.add_mutually_exclusive_group()
     g.add_argument(
         "--baseline",

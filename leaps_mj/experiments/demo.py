@@ -171,6 +171,8 @@ class QuickTrainConfig:
     hidden_dim: int = 64
     ppo_episodes: int = 4096
     seed: int = 0
+    warmup_steps: int = 200
+    """Learning-rate warm-up: its ~350 steps in all leave no room for the full-size 2,000."""
     threads: int = 1
     """torch threads for the VAE. Measured: one epoch took 3.4 s with 1 thread and 126 s with 2
     while another process held one of the two cores (OpenMP threads spin-waiting on each
@@ -201,6 +203,7 @@ def train_quick(out: Path, cfg: QuickTrainConfig, progress: bool = True):
             seed=cfg.seed,
             prior_samples=200,
             eval_programs=200,
+            warmup_steps=cfg.warmup_steps,
             num_threads=cfg.threads,
         ),
         resume=(vae_dir / "checkpoint.pt").exists(),

@@ -55,6 +55,9 @@ class SweepConfig:
     """Dataset size (one dataset for every VAE)."""
     max_tokens: int = 64
     vae_epochs: int = 10
+    vae_warmup_steps: int = 2000
+    """The VAE's learning-rate warm-up (TrainConfig's; 200 left one VAE in two short of the
+    accuracy targets)."""
     latent_dim: int = 64
     hidden_dim: int = 128
     ppo_timesteps: int = 20_000
@@ -86,6 +89,7 @@ PRESETS: dict[str, SweepConfig] = {
         programs=300,
         max_tokens=24,
         vae_epochs=1,
+        vae_warmup_steps=200,
         latent_dim=8,
         hidden_dim=32,
         ppo_timesteps=64,
@@ -132,6 +136,7 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                 {
                     "seed": seed(i, 0xFAE),
                     "epochs": cfg.vae_epochs,
+                    "warmup_steps": cfg.vae_warmup_steps,
                     "latent_dim": cfg.latent_dim,
                     "hidden_dim": cfg.hidden_dim,
                     "max_tokens": cfg.max_tokens,
@@ -236,7 +241,9 @@ def _vae(c: dict, tmp: Path) -> dict:
         data,
         tmp / "run",
         model,
-        TrainConfig(epochs=c["epochs"], seed=c["seed"], num_threads=1),
+        TrainConfig(
+            epochs=c["epochs"], seed=c["seed"], warmup_steps=c["warmup_steps"], num_threads=1
+        ),
         progress=False,
     )
     export_weights(tmp / "run" / "checkpoint.pt", tmp / "vae.pt")

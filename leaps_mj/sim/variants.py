@@ -248,7 +248,7 @@ def _check_goal_starts(layout: Layout, goal: tuple[float, float], what: str, nee
     """A goal must leave room for starts, and every start must be able to reach its region."""
     from shapely import box as shp_box
 
-    from leaps_mj.search.paths import free_space, goal_box
+    from leaps_mj.sim.freespace import free_space, goal_box
 
     starts = _start_region(layout, goal)
     if starts.area < need:

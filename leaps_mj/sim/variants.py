@@ -199,8 +199,10 @@ def check(v: Variant, where: str = "arena") -> None:
     """Refuses a variant that cannot host an episode, naming the field.
 
     Raises:
-        VariantError: An obstacle outside the floor or overlapping another, a goal outside the
-            floor or inside an obstacle, or a goal with no free start left around it.
+        VariantError: An obstacle outside the floor or overlapping another; a goal outside the
+            floor or inside an obstacle, with no free start left, with its whole region covered,
+            or walled off from some of its starts; free goals with no room to be drawn or
+            leaving no start.
     """
     from shapely import box as shp_box
 

@@ -340,12 +340,10 @@ def _cem(c: dict, tmp: Path) -> dict:
     overall = report.overall()
     # The best program from the first held-out start of each searched corner, for the report's
     # trajectory plot (poses rounded: the results file stays small).
-    episodes = []
+    episodes, env = [], ArenaEnv(obs_mode="vector")
     for goal in goals:
         start = next(e.start for e in report.episodes if e.goal == goal)
-        t = rollout(
-            result.program, ArenaEnv(obs_mode="vector"), goal=goal, start=start, mode="cyclic"
-        )
+        t = rollout(result.program, env, goal=goal, start=start, mode="cyclic")
         episodes.append(
             {
                 "goal": list(goal),

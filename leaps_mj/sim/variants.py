@@ -88,7 +88,8 @@ class Variant:
 
     @property
     def layout(self) -> Layout:
-        return self.arena().layout
+        """The plane geometry, without compiling a model (equal to ``arena().layout``)."""
+        return _plain_layout(self)
 
 
 BASE = Variant(name="base")
@@ -217,15 +218,19 @@ def check(v: Variant, where: str = "arena") -> None:
         for j in range(i):
             if s.intersection(boxes[j]).area > 1e-12:
                 raise VariantError(f"{where}: obstacles[{i}] overlaps obstacles[{j}]")
-    layout = _plain_layout(v)
+    from leaps_mj.sim.freespace import free_space
+
+    layout = v.layout
     need = min_area(layout)
+    free = free_space(layout)
+    parts = list(getattr(free, "geoms", [free]))
     for i, g in enumerate(v.goal_points):
         if not (0 <= g[0] <= w and 0 <= g[1] <= h):
             raise VariantError(f"{where}: goals[{i}] {list(g)} is outside the {w:g} x {h:g} floor")
         if layout.obstacle_distance(*g) <= 0.0:
             k = min(range(len(v.obstacles)), key=lambda k: v.obstacles[k].distance(*g))
             raise VariantError(f"{where}: goals[{i}] {list(g)} is inside obstacles[{k}]")
-        _check_goal_starts(layout, g, f"{where}: goals[{i}] {list(g)}", need)
+        _check_goal_starts(layout, parts, g, f"{where}: goals[{i}] {list(g)}", need)
     if v.free_goals:
         if _free_goal_area(layout) < need:
             raise VariantError(
@@ -235,9 +240,8 @@ def check(v: Variant, where: str = "arena") -> None:
         rng = np.random.default_rng(0)  # goals spread over the free space, the same every time
         for _ in range(16):
             g = sample_free_goal(rng, layout)
-            _check_goal_starts(
-                layout, g, f"{where}: goals 'free' (e.g. [{g[0]:.3f}, {g[1]:.3f}])", need
-            )
+            what = f"{where}: goals 'free' (e.g. [{g[0]:.3f}, {g[1]:.3f}])"
+            _check_goal_starts(layout, parts, g, what, need)
 
 
 def min_area(layout: Layout) -> float:
@@ -246,11 +250,14 @@ def min_area(layout: Layout) -> float:
     return max(1e-4, 1e-3 * (layout.xmax - layout.xmin) * (layout.ymax - layout.ymin))
 
 
-def _check_goal_starts(layout: Layout, goal: tuple[float, float], what: str, need: float) -> None:
-    """A goal must leave room for starts, and every start must be able to reach its region."""
+def _check_goal_starts(
+    layout: Layout, parts: list, goal: tuple[float, float], what: str, need: float
+) -> None:
+    """A goal must leave room for starts, and every start must be able to reach its region
+    (``parts``: the connected pieces of the layout's free space)."""
     from shapely import box as shp_box
 
-    from leaps_mj.sim.freespace import free_space, goal_box
+    from leaps_mj.sim.freespace import goal_box
 
     starts = _start_region(layout, goal)
     if starts.area < need:
@@ -259,8 +266,6 @@ def _check_goal_starts(layout: Layout, goal: tuple[float, float], what: str, nee
             "a wall or within 0.08 of an obstacle)"
         )
     target = shp_box(*goal_box(goal, layout))
-    free = free_space(layout)
-    parts = getattr(free, "geoms", [free])
     if not any(p.intersects(target) for p in parts):
         raise VariantError(f"{what}: obstacles cover its whole goal region")
     for p in parts:

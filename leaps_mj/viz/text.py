@@ -90,7 +90,7 @@ def eval_lines(report) -> list[str]:
             f"{s.mean_return_fraction:>8.3f}  {ratio:>13}"
         )
 
-    if not getattr(report, "free_goals", False):  # free goals: one goal per episode
+    if not report.free_goals:  # free goals: one goal per episode
         for goal, s in sorted(report.per_corner().items()):
             rows.append(row(f"({goal[0]:g}, {goal[1]:g})", s))
     rows.append(row("overall", report.overall()))

@@ -52,6 +52,7 @@ size = [0.1, 0.14]
     assert load_variant(tmp_path / "two.toml") == v
     assert from_dict(v.to_dict()) == v
     lay = v.arena().layout
+    assert v.layout == lay  # the geometry without a model is the compiled model's
     assert (lay.xmin, lay.xmax, lay.ymin, lay.ymax) == (0.0, 1.2, 0.0, 1.0)
     assert lay.obstacles == (Box(0.6, 0.5, 0.1, 0.1), Box(0.25, 0.75, 0.05, 0.07))
     assert lay.goals == ((1.2, 1.0), (0.0, 0.0))

@@ -438,6 +438,13 @@ def _add_dataset(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--min-tokens", type=_int_in(1, 1024), default=10, help="shortest program in tokens"
     )
+    p.add_argument(
+        "--shape",
+        choices=("grammar", "decision-list"),
+        default="grammar",
+        help="grammar: LEAPS's program distribution (default); decision-list: IF/ELSE chains "
+        "of 1-5 guarded rules, the shape of a cyclic control law",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -448,7 +455,9 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
     from leaps_mj.dsl.sampler import SamplerConfig
 
     try:
-        sampler = SamplerConfig(min_tokens=args.min_tokens, max_tokens=args.max_tokens)
+        sampler = SamplerConfig(
+            min_tokens=args.min_tokens, max_tokens=args.max_tokens, shape=args.shape
+        )
         config = DatasetConfig(n=args.n, seed=args.seed, sampler=sampler)
     except ValueError as e:
         raise UsageError(f"leaps-mj dataset: {e}") from e
@@ -708,6 +717,13 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
 
 def _add_search(p: argparse.ArgumentParser) -> None:
     _add_search_args(p)
+    p.add_argument(
+        "--refine",
+        type=_int_in(0, 100),
+        default=0,
+        metavar="ROUNDS",
+        help="after CEM, add up to ROUNDS rules by enumerated insertion (default 0: off)",
+    )
 
 
 BASELINES = ("random", "hill-climb", "cem-prior", "ppo-neural")
@@ -827,6 +843,7 @@ def _search_config(args: argparse.Namespace, method: str):
 
     from leaps_mj.search.cem import CEMConfig
     from leaps_mj.search.fitness import FitnessConfig
+    from leaps_mj.search.refine import RefineConfig
     from leaps_mj.search.search import SearchConfig
 
     goals = _corners(args)
@@ -854,6 +871,7 @@ def _search_config(args: argparse.Namespace, method: str):
             goals=goals,
             seed=args.seed,
             cem=cem_cfg,
+            refine=RefineConfig(rounds=getattr(args, "refine", 0)),
             fitness=fit,
             method=method,
             budget=args.budget,
@@ -916,8 +934,19 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
             bar.set_description("polish")
             bar.set_postfix(best=f"{best:.2f}", episodes=used)
 
+    def on_refine(rec) -> None:
+        if bar is not None:
+            bar.set_description(f"refine {rec.round + 1}/{cfg.refine.rounds}")
+            bar.set_postfix(best=f"{rec.best:.2f}", candidates=rec.candidates)
+        else:
+            print(
+                f"# refine round {rec.round + 1}: {rec.candidates} candidates, fitness "
+                f"{rec.best:.2f}{'' if rec.accepted else ' (no better: stop)'}",
+                file=sys.stderr,
+            )
+
     sources = {"vae": vae_path, "meta_controller": mc_path if mc is not None else None}
-    result = run_search(vae, cfg, mc, on_iteration, on_polish, sources)
+    result = run_search(vae, cfg, mc, on_iteration, on_polish, sources, on_refine)
     if bar is not None:
         bar.close()
     _write_search(out, args, result)
@@ -939,10 +968,19 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     )
     print("\n".join("  " + line for line in best["text"].splitlines()))
     fit = best["fitness"]
+    refined = result.refined is not None and result.final is result.refined.best
+    n_fit = result.refined.starts if refined else len(result.pairs)
     print(
-        f"training starts ({len(result.pairs)}): fitness {fit['fitness']:.2f}, return "
+        f"training starts ({n_fit}): fitness {fit['fitness']:.2f}, return "
         f"{fit['mean_return']:.2f}, success {100 * fit['success_rate']:.1f}%"
     )
+    if result.refined is not None:
+        r = result.refined
+        print(
+            f"refinement: {len(r.rounds)} rounds, {r.evaluations} program episodes on "
+            f"{r.starts} training starts, fitness {r.start.score.fitness:.2f} -> "
+            f"{r.best.score.fitness:.2f} there"
+        )
     print(
         f"{result.evaluations} program episodes, {result.distinct} distinct programs, "
         f"{result.seconds:.1f}s (init: {result.init})"

@@ -11,18 +11,36 @@ from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
 from leaps_mj.dsl.tokens import CONDITIONS, PARAM_RANGES, Tok
 
 _CONDITIONS = tuple(sorted(CONDITIONS))
+SHAPES = ("grammar", "decision-list")
 
 
 @dataclass(frozen=True)
 class SamplerConfig:
     """Production probabilities and limits of the program sampler.
 
-    A statement expands into one of: WHILE, IF, IF-ELSE, a sequence of two statements, or an action,
-    with the probabilities below (renormalised, so they need not sum to 1). A block body is one
-    statement (which may expand into a sequence). At ``max_depth`` the block productions are off.
-    The program is a sequence of statements grown to a target length drawn uniformly from
-    [min_tokens, max_tokens] (see :meth:`ProgramSampler.sample`).
+    ``shape="grammar"`` (LEAPS): a statement expands into one of: WHILE, IF, IF-ELSE, a sequence
+    of two statements, or an action, with the probabilities below (renormalised, so they need not
+    sum to 1). A block body is one statement (which may expand into a sequence). At ``max_depth``
+    the block productions are off. The program is a sequence of statements grown to a target
+    length drawn uniformly from [min_tokens, max_tokens] (see :meth:`ProgramSampler.sample`).
+
+    ``shape="decision-list"``: cyclic control laws, ``IF c1 {leaf} ELSE {IF c2 {leaf} ELSE {...
+    leaf}}``: ``rules_min``-``rules_max`` guarded rules (uniform), each guard a random condition
+    with a NOT at chance ``rule_p_not``, each leaf ``leaf_min``-``leaf_max`` actions (uniform;
+    MOVE at chance ``p_move``). The grammar's probabilities and length target do not apply; every
+    such program must fit ``max_tokens``.
     """
+
+    shape: str = "grammar"
+    """``grammar`` (LEAPS's distribution) or ``decision-list``."""
+    rules_min: int = 1
+    rules_max: int = 5
+    """Guarded rules of a decision list."""
+    leaf_min: int = 1
+    leaf_max: int = 3
+    """Actions in each leaf of a decision list."""
+    rule_p_not: float = 0.5
+    """Chance of a NOT before a decision list's guard."""
 
     p_while: float = 0.15
     """WHILE cond DO stmt END (LEAPS: .15)."""
@@ -69,6 +87,26 @@ class SamplerConfig:
             raise ValueError("fill_tries and max_tries must be >= 1")
         if self.max_depth < 0:
             raise ValueError(f"max_depth must be >= 0, got {self.max_depth}")
+        if self.shape not in SHAPES:
+            raise ValueError(f"shape must be one of {SHAPES}, got {self.shape!r}")
+        if not (1 <= self.rules_min <= self.rules_max and 1 <= self.leaf_min <= self.leaf_max):
+            raise ValueError(
+                "need 1 <= rules_min <= rules_max and 1 <= leaf_min <= leaf_max, got "
+                f"{self.rules_min}, {self.rules_max}, {self.leaf_min}, {self.leaf_max}"
+            )
+        if not 0.0 <= self.rule_p_not <= 1.0:
+            raise ValueError(f"rule_p_not must be in [0, 1], got {self.rule_p_not}")
+        if self.shape == "decision-list" and self.longest_decision_list > self.max_tokens:
+            raise ValueError(
+                f"a decision list of {self.rules_max} rules and {self.leaf_max}-action leaves "
+                f"has up to {self.longest_decision_list} tokens, more than max_tokens "
+                f"{self.max_tokens}"
+            )
+
+    @property
+    def longest_decision_list(self) -> int:
+        # per rule IF, NOT, condition, leaf, ELSE, END; then the last leaf
+        return self.rules_max * (5 + self.leaf_max) + self.leaf_max
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -107,6 +145,8 @@ class ProgramSampler:
         the length target spreads the programs evenly over the lengths.
         """
         c = self.config
+        if c.shape == "decision-list":
+            return self._decision_list(rng)
         for _ in range(c.max_tries):
             target = int(rng.integers(c.min_tokens, c.max_tokens + 1))
             body: list[Stmt] = []
@@ -126,6 +166,24 @@ class ProgramSampler:
             f"no program of >= {c.min_tokens} tokens after {c.max_tries} tries: "
             f"check the sampler's probabilities"
         )
+
+    def _decision_list(self, rng: np.random.Generator) -> Program:
+        c = self.config
+        rules = int(rng.integers(c.rules_min, c.rules_max + 1))
+        body: tuple[Stmt, ...] = self._leaf(rng)
+        for _ in range(rules):
+            tok = _CONDITIONS[int(rng.integers(len(_CONDITIONS)))]
+            threshold = self._param(rng, tok)
+            cond = Cond(tok, threshold, int(rng.random() < c.rule_p_not))
+            body = (If(cond, self._leaf(rng), body),)
+        return Program(body)
+
+    def _leaf(self, rng: np.random.Generator) -> tuple[Stmt, ...]:
+        out = []
+        for _ in range(int(rng.integers(self.config.leaf_min, self.config.leaf_max + 1))):
+            tok = Tok.MOVE if rng.random() < self.config.p_move else Tok.TURN
+            out.append(Action(tok, self._param(rng, tok)))
+        return tuple(out)
 
     # Each helper spends from self._budget and raises _TooLong once the program cannot fit, so a
     # supercritical branching process stops early instead of growing without bound.

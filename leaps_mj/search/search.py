@@ -1,7 +1,8 @@
-"""A whole search: training starts, warm start, CEM, polish, and the held-out judgement."""
+"""A whole search: training starts, warm start, CEM, polish, refinement, the held-out judgement."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import time
@@ -19,6 +20,7 @@ from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
 from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_episodes
+from leaps_mj.search.refine import RefineConfig, RefineResult, refine
 from leaps_mj.sim.variants import BASE, Variant
 
 RESULT_SCHEMA = 1
@@ -44,6 +46,9 @@ class SearchConfig:
     """Seeds training starts, CEM and polish."""
     cem: CEMConfig = field(default_factory=CEMConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    """After CEM (and the polish): enumerated rule insertions on more training starts; off
+    unless ``refine.rounds`` > 0."""
     method: str = "cem"
     """One of METHODS; every method meets the same training starts, budget and yardstick."""
     budget: int | None = None
@@ -90,6 +95,7 @@ class SearchConfig:
 
     def to_dict(self) -> dict[str, Any]:
         doc = asdict(self)
+        doc["refine"] = self.refine.to_dict()
         doc["arena"] = self.arena.to_dict() if self.arena is not None else None
         return doc
 
@@ -101,7 +107,7 @@ class SearchResult:
     pairs: list
     """The training (goal, start) pairs."""
     cem: CEMResult
-    final: Found  # after the polish (the CEM best when it was off or found nothing better)
+    final: Found  # after polish and refinement (the CEM best when they were off or found nothing)
     evaluations: int
     distinct: int
     primitives: int
@@ -111,6 +117,10 @@ class SearchResult:
     sources: dict[str, Any] = field(default_factory=dict)
     arenas: list = field(default_factory=list)
     """The arena variant of each training pair (None: the search's arena)."""
+    refined: RefineResult | None = None
+    """The refinement stage, when it ran."""
+    polished: bool = False
+    """Whether the polish changed CEM's best."""
 
     @property
     def program(self) -> Program:
@@ -123,6 +133,20 @@ def _heldout_json(r: EvalReport | None) -> dict | None:
     doc = r.to_json()
     doc.pop("episodes")
     return doc
+
+
+def _refine_json(r: RefineResult | None) -> dict | None:
+    if r is None:
+        return None
+    return {
+        "start": {"line": to_line(r.start.program), "fitness": asdict(r.start.score)},
+        "best": {"line": to_line(r.best.program), "fitness": asdict(r.best.score)},
+        "improved": r.best is not r.start,
+        "training_starts": r.starts,
+        "rounds": [asdict(x) for x in r.rounds],
+        "evaluations": r.evaluations,
+        "seconds": r.seconds,
+    }
 
 
 def length(program: Program) -> dict[str, int]:
@@ -138,6 +162,7 @@ def run_search(
     on_iteration: Callable | None = None,
     on_polish: Callable | None = None,
     sources: dict[str, Any] | None = None,
+    on_refine: Callable | None = None,
 ) -> SearchResult:
     """Searches one program for ``cfg.goals`` and judges it on held-out starts.
 
@@ -146,7 +171,7 @@ def run_search(
         cfg: The search.
         meta_controller: Warm start: CEM begins at the mean of its latents for the training
             starts; None begins at the prior's mean.
-        on_iteration, on_polish: Progress callbacks.
+        on_iteration, on_polish, on_refine: Progress callbacks.
         sources: What to record of where the VAE and meta-controller came from.
     """
     import torch
@@ -154,8 +179,15 @@ def run_search(
     t0 = time.perf_counter()
     layout = (cfg.arena or BASE).layout
     pairs, arenas = training_episodes(layout, cfg.goals, cfg.fitness, cfg.arena)
-    # The pool forks before this process does any torch work of its own.
-    with FitnessPool(pairs, cfg.fitness, cfg.workers, arenas) as pool:
+    # The pools fork before this process does any torch work of its own.
+    with contextlib.ExitStack() as stack:
+        pool = stack.enter_context(FitnessPool(pairs, cfg.fitness, cfg.workers, arenas))
+        rpool = None
+        if cfg.refine.rounds > 0:
+            # the same training streams, drawn further: CEM's starts are a prefix of these
+            rcfg = replace(cfg.fitness, per_corner=cfg.refine.per_corner)
+            rpairs, rarenas = training_episodes(layout, cfg.goals, rcfg, cfg.arena)
+            rpool = stack.enter_context(FitnessPool(rpairs, rcfg, cfg.workers, rarenas))
         torch.set_num_threads(1)
         if meta_controller is not None and cfg.method == "cem":
             from leaps_mj.sim.observation import ObservationBuilder
@@ -188,7 +220,16 @@ def run_search(
             init_name = "grammar samples"
             result = hill_climb(pool, HillClimbConfig(evaluations=budget), rng, None, on_iteration)
         final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
-        evaluations, distinct, primitives = pool.evaluations, pool.distinct, pool.primitives
+        polished = final is not result.best
+        refined = None
+        if rpool is not None:
+            refined = refine(final, rpool, cfg.refine, cfg.seed, on_refine)
+            if refined.best is not refined.start:
+                final = refined.best
+        pools = [p for p in (pool, rpool) if p is not None]
+        evaluations = sum(p.evaluations for p in pools)
+        distinct = sum(p.distinct for p in pools)
+        primitives = sum(p.primitives for p in pools)
     out = SearchResult(
         config=cfg,
         init=init_name,
@@ -201,6 +242,8 @@ def run_search(
         primitives=primitives,
         seconds=time.perf_counter() - t0,
         sources=sources or {},
+        refined=refined,
+        polished=polished,
     )
     if cfg.heldout_per_corner > 0:
         hc = cfg.heldout_config()
@@ -242,7 +285,8 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
             r.final.program, r.final.score, r.cem.best.z if r.final is r.cem.best else None
         ),
         "cem_best": program_json(r.cem.best.program, r.cem.best.score, r.cem.best.z),
-        "polished": r.final is not r.cem.best,
+        "polished": r.polished,
+        "refine": _refine_json(r.refined),
         "iterations": [asdict(i) for i in r.cem.iterations],
         "evaluations": r.evaluations,
         "distinct_programs": r.distinct,

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from leaps_mj.dsl.ast import depth, walk
+from leaps_mj.dsl.ast import Action, If, depth, walk
 from leaps_mj.dsl.dataset import DatasetConfig, read_split, write_dataset
 from leaps_mj.dsl.parser import parse, parse_tokens
 from leaps_mj.dsl.printer import to_line
@@ -73,6 +73,39 @@ def test_config_validation() -> None:
         SamplerConfig(min_tokens=70)
     with pytest.raises(ValueError, match="p_not"):
         SamplerConfig(p_not=1.0)
+
+
+def _rules(body) -> tuple[int, list[int]]:
+    """Guarded rules and leaf sizes of a decision list; AssertionError if it is not one."""
+    rules, leaves = 0, []
+    while len(body) == 1 and isinstance(body[0], If):
+        s = body[0]
+        assert s.orelse is not None and all(isinstance(a, Action) for a in s.then)
+        rules, leaves, body = rules + 1, [*leaves, len(s.then)], s.orelse
+    assert all(isinstance(a, Action) for a in body)
+    return rules, [*leaves, len(body)]
+
+
+def test_decision_lists_are_if_else_chains_within_their_ranges() -> None:
+    config = SamplerConfig(shape="decision-list")
+    programs = _draw(400, 0, config)
+    assert programs == _draw(400, 0, config)
+    shapes = [_rules(p.body) for p in programs]
+    assert {r for r, _ in shapes} == set(range(1, 6))
+    assert {n for _, leaves in shapes for n in leaves} == {1, 2, 3}
+    assert all(len(p) <= config.longest_decision_list <= config.max_tokens for p in programs)
+    assert max(len(p) for p in programs) > 30
+    nots = [s.cond.nots for p in programs for s in walk(p.body) if isinstance(s, If)]
+    assert set(nots) == {0, 1} and 0.4 < np.mean(nots) < 0.6
+    for p in programs:
+        assert parse(to_line(p)) == p
+        for s in walk(p.body):
+            for tok, value in _params(s):
+                assert PARAM_RANGES[tok].lo <= value <= PARAM_RANGES[tok].hi
+    with pytest.raises(ValueError, match="max_tokens"):
+        SamplerConfig(shape="decision-list", rules_max=8)
+    with pytest.raises(ValueError, match="shape"):
+        SamplerConfig(shape="tree")
 
 
 def test_dataset_is_reproducible_unique_and_split(tmp_path) -> None:

@@ -94,6 +94,8 @@ def test_search_from_a_trained_meta_controller(tmp_path, capsys):
         (["--goal", "1,1", "--seed", "-1"], "argument --seed: must be in [0, "),
         (["--goal", "1,1", "--budget", "0"], "budget"),
         (["--goal", "1,1", "--sigma", "nan"], "sigma"),
+        (["--goal", "1,1", "--refine", "-1"], "argument --refine: must be in [0, 100]"),
+        (["--goal", "1,1", "--refine", "two"], "argument --refine"),
     ],
 )
 def test_search_refuses_bad_input_with_one_line(tmp_path, capsys, args, message):
@@ -215,3 +217,30 @@ def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, caps
     blocker.write_text("")
     assert main(["search", "--goal", "1,1", "--out", str(blocker / "sub")]) == 2
     assert "cannot write there" in capsys.readouterr().err
+
+
+def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatch):
+    import functools
+
+    import leaps_mj.search.refine as refine_mod
+    from leaps_mj.dsl.tokens import Tok
+
+    tiny = functools.partial(
+        refine_mod.RefineConfig,
+        per_corner=6,
+        screen_per_corner=3,
+        promote=3,
+        polish_top=1,
+        polish_evals=24,
+        thresholds={Tok.NEAR_OBSTACLE: (0.09,)},
+        turns=(1.0,),
+        moves=(0.06,),
+    )
+    monkeypatch.setattr(refine_mod, "RefineConfig", tiny)
+    doc = _search(tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1")
+    out, err = capsys.readouterr()
+    assert "refinement: 1 rounds" in out and "on 6 training starts" in out
+    assert "# refine round 1:" in err
+    assert doc["config"]["refine"]["rounds"] == 1 and len(doc["refine"]["rounds"]) == 1
+    assert main([*doc["eval_command"].split()[1:], "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]

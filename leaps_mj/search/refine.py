@@ -1,0 +1,186 @@
+"""Refinement in program space after CEM: enumerated rule insertions, raced on more starts.
+
+CEM's best programs steer for the goal and bounce off walls; what they lack is a rule for the
+obstacle, and a useful one is a coupled change (a guard, a turn away *and* a step) that random
+latent samples almost never contain and that a random edit almost never makes whole. So this
+stage does not sample edits: it lists them. Every block B of the program (its body and each
+branch) is guarded in turn by every rule of a small grid, ``IF c {leaf} ELSE {B}``, where c is a
+condition (either sign, a few thresholds) and the leaf one to three actions (a few turns and
+step lengths). The candidates are screened on a prefix of the training starts, the best are
+scored on all of them, the best few have their parameters tuned (the polish, CMA-ES), and the
+best of those replaces the program if it beats it. Rounds repeat until one finds nothing better.
+
+It scores on its own, larger set of training starts (``per_corner``): with 64 a corner, picking
+the best of ~2,000 listed candidates picked programs that won 98% of those starts and 86% of
+unseen ones; with 256 the winner on them and on unseen starts agree far better.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from leaps_mj.dsl.ast import Action, Cond, If, Program
+from leaps_mj.dsl.printer import to_line
+from leaps_mj.dsl.tokens import Tok
+from leaps_mj.search.cem import CEMConfig, Found, polish
+from leaps_mj.search.fitness import FitnessPool, canonical
+from leaps_mj.search.mutate import blocks, set_block
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """The rule grid, the race and the rounds."""
+
+    rounds: int = 0
+    """Rounds of insertion at most (each adds one rule); 0 turns the stage off."""
+    per_corner: int = 256
+    """Training starts per corner this stage scores on (the first 64 are CEM's)."""
+    screen_per_corner: int = 16
+    """Every candidate is first scored on this many starts per corner."""
+    promote: int = 24
+    """Candidates scored on all ``per_corner`` starts after the screening."""
+    polish_top: int = 4
+    """Best candidates whose parameters are tuned (CMA-ES) before one is chosen."""
+    polish_evals: int = 12_000
+    """Program episodes for each of those tunings."""
+    polish_sigma: float = 0.15
+    """CMA-ES initial step, as a fraction of each parameter's range."""
+    max_tokens: int = 96
+    """Candidates longer than this are not listed (CEM's programs have up to 64 tokens)."""
+    thresholds: dict = field(
+        default_factory=lambda: {
+            Tok.NEAR_GOAL: (0.15, 0.3),
+            Tok.FACING_GOAL: (0.4, 0.8),
+            Tok.NEAR_OBSTACLE: (0.09, 0.15, 0.22),
+            Tok.NEAR_BORDER: (0.1, 0.18),
+        }
+    )
+    """Condition thresholds tried (each with and without NOT)."""
+    turns: tuple[float, ...] = (-1.0, -0.5, 0.5, 1.0)
+    moves: tuple[float, ...] = (0.06, 0.15, 0.3)
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "per_corner", "screen_per_corner", "promote", "polish_top"):
+            if getattr(self, name) < (0 if name in ("rounds", "screen_per_corner") else 1):
+                raise ValueError(f"RefineConfig.{name} is out of range: {getattr(self, name)!r}")
+        if self.polish_evals < 0 or not 0.0 < self.polish_sigma <= 1.0:
+            raise ValueError("RefineConfig: polish_evals must be >= 0 and 0 < polish_sigma <= 1")
+
+    def to_dict(self) -> dict:
+        return {
+            "rounds": self.rounds,
+            "per_corner": self.per_corner,
+            "screen_per_corner": self.screen_per_corner,
+            "promote": self.promote,
+            "polish_top": self.polish_top,
+            "polish_evals": self.polish_evals,
+            "polish_sigma": self.polish_sigma,
+            "max_tokens": self.max_tokens,
+            "thresholds": {t.name: list(v) for t, v in self.thresholds.items()},
+            "turns": list(self.turns),
+            "moves": list(self.moves),
+        }
+
+    def rules(self) -> tuple[list[Cond], list[tuple[Action, ...]]]:
+        """The grid: guards and leaves (a turn, a step, a turn and a step, two turns and a step)."""
+        conds = [Cond(k, t, n) for k, ts in self.thresholds.items() for t in ts for n in (0, 1)]
+        T = [Action(Tok.TURN, a) for a in self.turns]
+        M = [Action(Tok.MOVE, m) for m in self.moves]
+        leaves = [(t,) for t in T] + [(m,) for m in M]
+        leaves += [(t, m) for t in T for m in M] + [(t, t, m) for t in T for m in M]
+        return conds, leaves
+
+
+def insertions(program: Program, cfg: RefineConfig) -> list[Program]:
+    """Every program one guarded rule away from ``program`` (distinct, canonical, in order)."""
+    conds, leaves = cfg.rules()
+    out: dict[str, Program] = {}
+    for path, block in blocks(program.body):
+        for c in conds:
+            for leaf in leaves:
+                p = canonical(Program(set_block(program.body, path, (If(c, leaf, block),))))
+                if len(p) <= cfg.max_tokens:
+                    out.setdefault(to_line(p), p)
+    return list(out.values())
+
+
+@dataclass(frozen=True)
+class Round:
+    """One round, as the result records it."""
+
+    round: int
+    candidates: int
+    best_listed: float  # best fitness among the listed candidates before tuning
+    best: float  # the program's fitness after the round (unchanged when nothing beat it)
+    accepted: bool
+    evaluations: int  # program episodes of this stage so far
+    seconds: float
+    program: str  # the program after the round, one line
+
+
+@dataclass
+class RefineResult:
+    start: Found
+    best: Found
+    rounds: list[Round] = field(default_factory=list)
+    starts: int = 0  # training starts its fitness is measured on
+    evaluations: int = 0
+    seconds: float = 0.0
+
+
+def refine(
+    found: Found,
+    pool: FitnessPool,
+    cfg: RefineConfig,
+    seed: int,
+    on_round: Callable[[Round], None] | None = None,
+) -> RefineResult:
+    """Adds rules to ``found.program`` while one makes it better on ``pool``'s starts."""
+    t0 = time.perf_counter()
+    e0 = pool.evaluations
+    start = Found(found.program, None, pool.score([found.program])[0])
+    cur = start
+    out = RefineResult(start=start, best=start, starts=len(pool.pairs))
+    n_screen = pool.screen_size(cfg.screen_per_corner)
+    tune = CEMConfig(polish_evals=cfg.polish_evals, polish_sigma=cfg.polish_sigma)
+    for r in range(cfg.rounds):
+        cands = insertions(cur.program, cfg)
+        if not cands:
+            break
+        scores = pool.score(cands) if n_screen is None else pool.score(cands, n_screen)
+        order = np.argsort([-s.fitness for s in scores], kind="stable")[: cfg.promote]
+        top = [cands[i] for i in order]
+        full = pool.score(top)
+        ranked = sorted(zip(full, top, strict=True), key=lambda x: -x[0].fitness)
+        best_listed = ranked[0][0].fitness
+        tuned = [
+            polish(Found(p, None, s), pool, tune, seed + 1000 * r + k)
+            for k, (s, p) in enumerate(ranked[: cfg.polish_top])
+        ]
+        nb = max(tuned, key=lambda f: f.score.fitness)  # first of equals: stable
+        accepted = nb.score.fitness > cur.score.fitness + 1e-9
+        if accepted:
+            cur = nb
+        rec = Round(
+            round=r,
+            candidates=len(cands),
+            best_listed=best_listed,
+            best=cur.score.fitness,
+            accepted=accepted,
+            evaluations=pool.evaluations - e0,
+            seconds=time.perf_counter() - t0,
+            program=to_line(cur.program),
+        )
+        out.rounds.append(rec)
+        if on_round is not None:
+            on_round(rec)
+        if not accepted:
+            break
+    out.best = cur
+    out.evaluations = pool.evaluations - e0
+    out.seconds = time.perf_counter() - t0
+    return out

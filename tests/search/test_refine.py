@@ -1,0 +1,113 @@
+"""Refinement: enumerated rule insertions, raced on the training starts, inside a search."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from leaps_mj.dsl.ast import If, walk
+from leaps_mj.dsl.parser import parse
+from leaps_mj.dsl.printer import to_line
+from leaps_mj.dsl.tokens import Tok
+from leaps_mj.search.cem import Found
+from leaps_mj.search.evaluate import evaluate
+from leaps_mj.search.fitness import FitnessConfig, FitnessPool, training_starts
+from leaps_mj.search.refine import RefineConfig, insertions, refine
+from leaps_mj.search.search import SearchConfig, result_json, run_search
+from leaps_mj.sim.arena import load_arena
+from leaps_mj.vae.checkpoint import load_vae
+
+LAYOUT = load_arena().layout
+SEEKER = parse("IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { MOVE 0.213 }")
+# One guard and one leaf: the sidestep that examples/two_rules.prog adds to the seeker.
+TINY = RefineConfig(
+    rounds=2,
+    per_corner=8,
+    screen_per_corner=4,
+    promote=4,
+    polish_top=1,
+    polish_evals=48,
+    thresholds={Tok.NEAR_OBSTACLE: (0.09,)},
+    turns=(1.0,),
+    moves=(0.06,),
+)
+
+
+def test_every_block_is_guarded_by_every_rule_of_the_grid():
+    cfg = RefineConfig()
+    conds, leaves = cfg.rules()
+    assert len(conds) == 2 * 9 and len(leaves) == 4 + 3 + 12 + 12
+    cands = insertions(SEEKER, cfg)
+    # three blocks (the body and both branches) x 18 guards x 31 leaves, all distinct
+    assert len(cands) == 3 * 18 * 31 == len({to_line(p) for p in cands})
+    ifs = sum(isinstance(s, If) for s in walk(SEEKER.body))
+    assert all(sum(isinstance(s, If) for s in walk(p.body)) == ifs + 1 for p in cands)
+    sidestep = parse(
+        "IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { IF NEAR_OBSTACLE 0.09 "
+        "{ TURN 1.0; TURN 1.0; MOVE 0.06 } ELSE { MOVE 0.213 } }"
+    )
+    assert sidestep in cands
+
+
+def test_candidates_stay_within_the_token_limit():
+    # the shortest rule (IF c {action} ELSE {...}) adds 5 tokens, a NOT one more
+    cands = insertions(SEEKER, RefineConfig(max_tokens=len(SEEKER) + 5))
+    assert len(cands) == 3 * 9 * 7 and all(len(p) == len(SEEKER) + 5 for p in cands)
+    assert not insertions(SEEKER, RefineConfig(max_tokens=len(SEEKER) + 4))
+
+
+def test_config_is_checked():
+    for bad in ({"rounds": -1}, {"promote": 0}, {"polish_sigma": 0.0}, {"polish_evals": -1}):
+        with pytest.raises(ValueError):
+            RefineConfig(**bad)
+
+
+def test_refine_adds_the_sidestep_and_repeats_across_workers():
+    fit = FitnessConfig(per_corner=TINY.per_corner, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    programs = []
+    for workers in (1, 2):
+        with FitnessPool(pairs, fit, workers=workers) as pool:
+            start = pool.score([SEEKER])[0]
+            r = refine(Found(SEEKER, None, start), pool, TINY, seed=0)
+        programs.append(to_line(r.best.program))
+        assert r.start.score == start and r.starts == len(pairs)
+        assert r.best.score.fitness > start.fitness
+        assert r.rounds[0].accepted and r.rounds[0].best == pytest.approx(r.best.score.fitness)
+        assert [x.round for x in r.rounds] == list(range(len(r.rounds)))
+        assert r.evaluations == r.rounds[-1].evaluations > 0
+        # rounds stop at the first that finds nothing better
+        assert all(x.accepted for x in r.rounds[:-1])
+    assert programs[0] == programs[1]
+    assert "NEAR_OBSTACLE" in programs[0]
+
+
+def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program():
+    vae = load_vae()
+    cfg = SearchConfig(
+        goals=((1.0, 1.0),),
+        seed=0,
+        fitness=FitnessConfig(per_corner=4),
+        budget=100,
+        heldout_per_corner=5,
+        workers=1,
+        refine=TINY,
+    )
+    from dataclasses import replace
+
+    from leaps_mj.search.cem import CEMConfig
+
+    cfg = replace(cfg, cem=CEMConfig(iterations=1, population=4))
+    r = run_search(vae, cfg)
+    doc = json.loads(json.dumps(result_json(r)))
+    block = doc["refine"]
+    assert block["training_starts"] == TINY.per_corner and block["rounds"]
+    assert block["start"]["line"] == to_line(r.cem.best.program)  # the polish is off
+    assert doc["config"]["refine"]["rounds"] == 2
+    assert r.evaluations > len(r.pairs)  # both pools counted
+    fresh = evaluate(r.program, cfg.heldout_config())
+    assert fresh.overall() == r.heldout.overall()
+    if block["improved"]:
+        assert doc["best"]["line"] == block["best"]["line"]
+        assert r.heldout_before_polish is not r.heldout  # CEM's own best, judged alike

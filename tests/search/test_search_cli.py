@@ -241,6 +241,7 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     out, err = capsys.readouterr()
     assert "refinement: 1 rounds" in out and "on 6 training starts" in out
     assert "# refine round 1:" in err
+    assert "--refine 1 " in (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
     assert doc["config"]["refine"]["rounds"] == 1 and len(doc["refine"]["rounds"]) == 1
     assert main([*doc["eval_command"].split()[1:], "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]

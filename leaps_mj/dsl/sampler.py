@@ -179,11 +179,12 @@ class ProgramSampler:
         return Program(body)
 
     def _leaf(self, rng: np.random.Generator) -> tuple[Stmt, ...]:
-        out = []
-        for _ in range(int(rng.integers(self.config.leaf_min, self.config.leaf_max + 1))):
-            tok = Tok.MOVE if rng.random() < self.config.p_move else Tok.TURN
-            out.append(Action(tok, self._param(rng, tok)))
-        return tuple(out)
+        n = int(rng.integers(self.config.leaf_min, self.config.leaf_max + 1))
+        return tuple(self._action(rng) for _ in range(n))
+
+    def _action(self, rng: np.random.Generator) -> Action:
+        tok = Tok.MOVE if rng.random() < self.config.p_move else Tok.TURN
+        return Action(tok, self._param(rng, tok))
 
     # Each helper spends from self._budget and raises _TooLong once the program cannot fit, so a
     # supercritical branching process stops early instead of growing without bound.
@@ -209,8 +210,7 @@ class ProgramSampler:
     def _stmt(self, rng: np.random.Generator, depth: int, kind: int) -> Stmt:
         if kind == 4:
             self._spend(1)
-            tok = Tok.MOVE if rng.random() < self.config.p_move else Tok.TURN
-            return Action(tok, self._param(rng, tok))
+            return self._action(rng)
         if kind == 0:
             self._spend(3)  # WHILE, DO, END
             cond = self._cond(rng)

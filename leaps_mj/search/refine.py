@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -64,26 +64,22 @@ class RefineConfig:
     moves: tuple[float, ...] = (0.06, 0.15, 0.3)
 
     def __post_init__(self) -> None:
-        for name in ("rounds", "per_corner", "screen_per_corner", "promote", "polish_top"):
-            if getattr(self, name) < (0 if name in ("rounds", "screen_per_corner") else 1):
+        checks = {
+            "rounds": self.rounds >= 0,
+            "per_corner": self.per_corner >= 1,
+            "screen_per_corner": self.screen_per_corner >= 0,
+            "promote": self.promote >= 1,
+            "polish_top": self.polish_top >= 1,
+            "polish_evals": self.polish_evals >= 0,
+            "polish_sigma": 0.0 < self.polish_sigma <= 1.0,
+        }
+        for name, ok in checks.items():
+            if not ok:
                 raise ValueError(f"RefineConfig.{name} is out of range: {getattr(self, name)!r}")
-        if self.polish_evals < 0 or not 0.0 < self.polish_sigma <= 1.0:
-            raise ValueError("RefineConfig: polish_evals must be >= 0 and 0 < polish_sigma <= 1")
 
     def to_dict(self) -> dict:
-        return {
-            "rounds": self.rounds,
-            "per_corner": self.per_corner,
-            "screen_per_corner": self.screen_per_corner,
-            "promote": self.promote,
-            "polish_top": self.polish_top,
-            "polish_evals": self.polish_evals,
-            "polish_sigma": self.polish_sigma,
-            "max_tokens": self.max_tokens,
-            "thresholds": {t.name: list(v) for t, v in self.thresholds.items()},
-            "turns": list(self.turns),
-            "moves": list(self.moves),
-        }
+        thresholds = {t.name: list(v) for t, v in self.thresholds.items()}
+        return asdict(self) | {"thresholds": thresholds}
 
     def rules(self) -> tuple[list[Cond], list[tuple[Action, ...]]]:
         """The grid: guards and leaves (a turn, a step, a turn and a step, two turns and a step)."""

@@ -220,26 +220,18 @@ def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, caps
 
 
 def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatch):
-    import functools
+    from dataclasses import replace
 
     import leaps_mj.search.refine as refine_mod
-    from leaps_mj.dsl.tokens import Tok
+    from tests.search.test_refine import TINY
 
-    tiny = functools.partial(
-        refine_mod.RefineConfig,
-        per_corner=6,
-        screen_per_corner=3,
-        promote=3,
-        polish_top=1,
-        polish_evals=24,
-        thresholds={Tok.NEAR_OBSTACLE: (0.09,)},
-        turns=(1.0,),
-        moves=(0.06,),
-    )
+    def tiny(rounds):  # the CLI sets the rounds; the tiny grid and race are the unit tests'
+        return replace(TINY, rounds=rounds)
+
     monkeypatch.setattr(refine_mod, "RefineConfig", tiny)
     doc = _search(tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1")
     out, err = capsys.readouterr()
-    assert "refinement: 1 rounds" in out and "on 6 training starts" in out
+    assert "refinement: 1 rounds" in out and f"on {TINY.per_corner} training starts" in out
     assert "# refine round 1:" in err
     assert "--refine 1 " in (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
     assert doc["config"]["refine"]["rounds"] == 1 and len(doc["refine"]["rounds"]) == 1

@@ -212,11 +212,18 @@ def parameter_units(program: Program) -> np.ndarray:
 
 
 def polish(
-    found: Found, pool: FitnessPool, cfg: CEMConfig, seed: int, progress: Callable | None = None
+    found: Found,
+    pool: FitnessPool,
+    cfg: CEMConfig,
+    seed: int,
+    progress: Callable | None = None,
+    n: int | None = None,
 ) -> Found:
-    """Tunes the parameters of ``found.program`` with its structure fixed (CMA-ES, ``cma``).
+    """Tunes the parameters of ``found.program`` with its structure fixed (CMA-ES, ``cma``),
+    scoring on the first ``n`` training starts (None: all of them).
 
-    Returns the better of the input and the best tuned program (the input when nothing beat it).
+    Returns the better of the input and the best tuned program (the input when nothing beat it),
+    with scores on those ``n`` starts.
     """
     import cma
 
@@ -233,15 +240,15 @@ def polish(
         "tolfun": 1e-6,
     }
     es = cma.CMAEvolutionStrategy(np.clip(x0, 0.02, 0.98), cfg.polish_sigma, opts)
-    best = found
+    best = Found(found.program, found.z, pool.score([found.program], n)[0])
     while not es.stop() and pool.evaluations - start_evals < budget:
         xs = es.ask()
         programs = [with_parameters(found.program, np.asarray(x)) for x in xs]
-        scores = pool.score(programs)
+        scores = pool.score(programs, n)
         es.tell(xs, [-s.fitness for s in scores])
         for p, s in zip(programs, scores, strict=True):
             if s.fitness > best.score.fitness + 1e-9:
                 best = Found(p, None, s)
         if progress is not None:
             progress(best.score.fitness, pool.evaluations - start_evals)
-    return best
+    return found if best.program is found.program else best

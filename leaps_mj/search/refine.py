@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -39,14 +40,20 @@ class RefineConfig:
     """Rounds of insertion at most (each adds one rule); 0 turns the stage off."""
     per_corner: int = 256
     """Training starts per corner this stage scores on (the first 64 are CEM's)."""
-    screen_per_corner: int = 16
-    """Every candidate is first scored on this many starts per corner."""
-    promote: int = 24
-    """Candidates scored on all ``per_corner`` starts after the screening."""
+    race: tuple[tuple[int, int], ...] = ((16, 24),)
+    """The screening, heat by heat: (starts per corner, candidates kept). Every candidate runs
+    the first heat; the best ``kept`` of each heat run the next one on more starts (what they
+    ran already is not run again), and the survivors of the last heat are scored on all
+    ``per_corner`` starts."""
     polish_top: int = 4
     """Best candidates whose parameters are tuned (CMA-ES) before one is chosen."""
-    polish_evals: int = 12_000
+    polish_evals: int = 6_000
     """Program episodes for each of those tunings."""
+    polish_per_corner: int = 64
+    """Starts per corner the tuning scores on (0, or ``per_corner`` or more: all of them); the
+    tuned programs are
+    then compared on all of them. On 64 the same episodes buy CMA-ES four times the steps, and
+    the tuned programs that won there still do on all 256."""
     polish_sigma: float = 0.15
     """CMA-ES initial step, as a fraction of each parameter's range."""
     max_tokens: int = 96
@@ -67,10 +74,12 @@ class RefineConfig:
         checks = {
             "rounds": self.rounds >= 0,
             "per_corner": self.per_corner >= 1,
-            "screen_per_corner": self.screen_per_corner >= 0,
-            "promote": self.promote >= 1,
+            "race": len(self.race) >= 1
+            and all(n >= 0 and k >= 1 for n, k in self.race)
+            and all(a[0] <= b[0] and a[1] >= b[1] for a, b in pairwise(self.race)),
             "polish_top": self.polish_top >= 1,
             "polish_evals": self.polish_evals >= 0,
+            "polish_per_corner": self.polish_per_corner >= 0,
             "polish_sigma": 0.0 < self.polish_sigma <= 1.0,
         }
         for name, ok in checks.items():
@@ -128,6 +137,16 @@ class RefineResult:
     seconds: float = 0.0
 
 
+def _race(cands: list[Program], pool: FitnessPool, race) -> list[Program]:
+    """The survivors of the screening heats, best first (first of equals: stable)."""
+    for per_corner, kept in race:
+        n = pool.screen_size(per_corner)
+        scores = pool.score(cands) if n is None else pool.score(cands, n)
+        order = np.argsort([-s.fitness for s in scores], kind="stable")[:kept]
+        cands = [cands[i] for i in order]
+    return cands
+
+
 def refine(
     found: Found,
     pool: FitnessPool,
@@ -141,23 +160,26 @@ def refine(
     start = Found(found.program, None, pool.score([found.program])[0])
     cur = start
     out = RefineResult(start=start, best=start, starts=len(pool.pairs))
-    n_screen = pool.screen_size(cfg.screen_per_corner)
     tune = CEMConfig(polish_evals=cfg.polish_evals, polish_sigma=cfg.polish_sigma)
     for r in range(cfg.rounds):
         cands = insertions(cur.program, cfg)
         if not cands:
             break
-        scores = pool.score(cands) if n_screen is None else pool.score(cands, n_screen)
-        order = np.argsort([-s.fitness for s in scores], kind="stable")[: cfg.promote]
-        top = [cands[i] for i in order]
+        top = _race(cands, pool, cfg.race)
         full = pool.score(top)
         ranked = sorted(zip(full, top, strict=True), key=lambda x: -x[0].fitness)
         best_listed = ranked[0][0].fitness
+        n_tune = pool.screen_size(cfg.polish_per_corner)
         tuned = [
-            polish(Found(p, None, s), pool, tune, seed + 1000 * r + k)
+            polish(Found(p, None, s), pool, tune, seed + 1000 * r + k, n=n_tune).program
             for k, (s, p) in enumerate(ranked[: cfg.polish_top])
         ]
-        nb = max(tuned, key=lambda f: f.score.fitness)  # first of equals: stable
+        # a tuning that won on its fewer starts may lose on all of them: the untuned stay in
+        finalists = [p for _, p in ranked[: cfg.polish_top]] + tuned
+        nb = max(
+            (Found(p, None, s) for p, s in zip(finalists, pool.score(finalists), strict=True)),
+            key=lambda f: f.score.fitness,
+        )  # first of equals: stable
         accepted = nb.score.fitness > cur.score.fitness + 1e-9
         if accepted:
             cur = nb

@@ -32,7 +32,7 @@ class SyntheticPool:
     def screen_size(self, per_corner: int) -> None:
         return None  # one score per program: nothing to screen
 
-    def score(self, programs):
+    def score(self, programs, n=None):
         out = []
         for p in programs:
             self.cache.add(to_text(p))

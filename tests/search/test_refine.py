@@ -24,8 +24,7 @@ SEEKER = parse("IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { MOVE 0.213 }")
 TINY = RefineConfig(
     rounds=2,
     per_corner=8,
-    screen_per_corner=4,
-    promote=4,
+    race=((2, 8), (4, 4)),
     polish_top=1,
     polish_evals=48,
     thresholds={Tok.NEAR_OBSTACLE: (0.09,)},
@@ -58,7 +57,15 @@ def test_candidates_stay_within_the_token_limit():
 
 
 def test_config_is_checked():
-    for bad in ({"rounds": -1}, {"promote": 0}, {"polish_sigma": 0.0}, {"polish_evals": -1}):
+    for bad in (
+        {"rounds": -1},
+        {"race": ((4, 0),)},
+        {"race": ()},
+        {"race": ((8, 4), (4, 2))},
+        {"race": ((4, 4), (8, 8))},
+        {"polish_sigma": 0.0},
+        {"polish_evals": -1},
+    ):
         with pytest.raises(ValueError):
             RefineConfig(**bad)
 

@@ -40,7 +40,7 @@ class RefineConfig:
     """Rounds of insertion at most (each adds one rule); 0 turns the stage off."""
     per_corner: int = 256
     """Training starts per corner this stage scores on (the first 64 are CEM's)."""
-    race: tuple[tuple[int, int], ...] = ((16, 24),)
+    race: tuple[tuple[int, int], ...] = ((8, 200), (16, 24))
     """The screening, heat by heat: (starts per corner, candidates kept). Every candidate runs
     the first heat; the best ``kept`` of each heat run the next one on more starts (what they
     ran already is not run again), and the survivors of the last heat are scored on all

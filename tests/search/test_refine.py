@@ -8,12 +8,12 @@ import pytest
 
 from leaps_mj.dsl.ast import If, walk
 from leaps_mj.dsl.parser import parse
-from leaps_mj.dsl.printer import to_line
+from leaps_mj.dsl.printer import to_line, to_text
 from leaps_mj.dsl.tokens import Tok
-from leaps_mj.search.cem import Found
+from leaps_mj.search.cem import CEMConfig, Found, polish
 from leaps_mj.search.evaluate import evaluate
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, training_starts
-from leaps_mj.search.refine import RefineConfig, insertions, refine
+from leaps_mj.search.refine import RefineConfig, _race, insertions, refine
 from leaps_mj.search.search import SearchConfig, result_json, run_search
 from leaps_mj.sim.arena import load_arena
 from leaps_mj.vae.checkpoint import load_vae
@@ -68,6 +68,36 @@ def test_config_is_checked():
     ):
         with pytest.raises(ValueError):
             RefineConfig(**bad)
+
+
+def test_the_race_runs_each_heat_on_the_survivors_of_the_last():
+    fit = FitnessConfig(per_corner=4, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    cands = insertions(SEEKER, TINY)[:6]
+    with FitnessPool(pairs, fit, workers=1) as pool:
+        kept = _race(cands, pool, ((1, 4), (2, 2)))
+        # 6 candidates on 1 start, the best 4 on one more: nothing runs twice
+        assert pool.evaluations == 6 * 1 + 4 * 1
+        first = pool.score(cands, 1)
+        survivors = sorted(range(6), key=lambda i: -first[i].fitness)[:4]
+        second = {i: pool.score([cands[i]], 2)[0].fitness for i in survivors}
+        assert pool.evaluations == 10  # all cached
+    expect = sorted(survivors, key=lambda i: -second[i])[:2]
+    assert [to_line(p) for p in kept] == [to_line(cands[i]) for i in expect]
+
+
+def test_tuning_on_a_prefix_runs_the_tuned_programs_on_it_alone():
+    fit = FitnessConfig(per_corner=4, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    with FitnessPool(pairs, fit, workers=1) as pool:
+        found = Found(SEEKER, None, pool.score([SEEKER])[0])
+        tuned = polish(found, pool, CEMConfig(polish_evals=40, polish_sigma=0.3), seed=0, n=2)
+        assert len(pool.runs[to_text(SEEKER)][0]) == 4
+        others = [r for t, (r, _) in pool.runs.items() if t != to_text(SEEKER)]
+        assert others and all(len(r) == 2 for r in others)
+        assert tuned is not found  # it found better parameters; scored on those 2 starts:
+        assert tuned.score == pool.score([tuned.program], 2)[0]
+        assert tuned.score.fitness > pool.score([SEEKER], 2)[0].fitness
 
 
 def test_refine_adds_the_sidestep_and_repeats_across_workers():

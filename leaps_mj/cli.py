@@ -958,6 +958,24 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     from leaps_mj.viz.text import eval_lines
 
     who = f"baseline {args.name}" if args.command == "baseline" else args.command
+    # the header of best.prog names every option that shapes the program (goal, seed, arena,
+    # training distribution and refinement are added from the config)
+    for flag, value in (
+        ("--vae", args.vae),
+        ("--ppo", getattr(args, "ppo", None)),
+        ("--budget", args.budget),
+        ("--iterations", args.iterations),
+        ("--population", args.population),
+        ("--sigma", args.sigma),
+        ("--restarts", args.restarts),
+        ("--polish-evals", args.polish_evals),
+        ("--train-per-corner", args.train_per_corner),
+    ):
+        if value is not None:
+            who += f" {flag} {value}"
+    for flag, on in (("--no-ppo", getattr(args, "no_ppo", False)), ("--no-while", args.no_while)):
+        if on:
+            who += f" {flag}"
     doc, _ = write_search(out, result, who, video=not args.no_video)
     cfg = result.config
     hc = cfg.heldout_config()

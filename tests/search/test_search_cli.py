@@ -58,6 +58,13 @@ def test_same_seed_same_program_serial_and_parallel(tmp_path):
     assert a["iterations"] == b["iterations"]
     c = _search(tmp_path / "c", "--no-ppo", "--workers", "1", "--no-video", seed="4")
     assert c["training_starts"] != a["training_starts"]
+    # the header of best.prog is a command that finds the same program again
+    header = (tmp_path / "a" / "best.prog").read_text().splitlines()[0]
+    assert header.startswith("# found by: leaps-mj search ") and "--no-ppo" in header
+    command = header.removeprefix("# found by: leaps-mj ").rsplit(" (", 1)[0].split()
+    out = tmp_path / "d"
+    assert main([*command, "--out", str(out), "--no-video", "--no-progress"]) == 0
+    assert json.loads((out / "result.json").read_text())["best"]["text"] == a["best"]["text"]
 
 
 def test_search_from_a_trained_meta_controller(tmp_path, capsys):

@@ -51,9 +51,8 @@ class RefineConfig:
     """Program episodes for each of those tunings."""
     polish_per_corner: int = 64
     """Starts per corner the tuning scores on (0, or ``per_corner`` or more: all of them); the
-    tuned programs are
-    then compared on all of them. On 64 the same episodes buy CMA-ES four times the steps, and
-    the tuned programs that won there still do on all 256."""
+    tuned and untuned finalists are then compared on all of them. On 64 the same episodes buy
+    CMA-ES four times the steps of a tuning on 256."""
     polish_sigma: float = 0.15
     """CMA-ES initial step, as a fraction of each parameter's range."""
     max_tokens: int = 96

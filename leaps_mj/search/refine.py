@@ -55,6 +55,9 @@ class RefineConfig:
     CMA-ES four times the steps of a tuning on 256."""
     polish_sigma: float = 0.15
     """CMA-ES initial step, as a fraction of each parameter's range."""
+    replace: bool = False
+    """Also list every block replaced by every leaf of the grid (an edit of a rule's action, or
+    a rule removed with what it guarded), beside the insertions."""
     max_tokens: int = 96
     """Candidates longer than this are not listed (CEM's programs have up to 64 tokens)."""
     thresholds: dict = field(
@@ -112,6 +115,20 @@ def insertions(program: Program, cfg: RefineConfig) -> list[Program]:
     return list(out.values())
 
 
+def replacements(program: Program, cfg: RefineConfig) -> list[Program]:
+    """Every program with one block replaced by one leaf of the grid (distinct, canonical, in
+    order; the program itself excluded)."""
+    _, leaves = cfg.rules()
+    out: dict[str, Program] = {}
+    own = to_line(program)
+    for path, _ in blocks(program.body):
+        for leaf in leaves:
+            p = canonical(Program(set_block(program.body, path, leaf)))
+            if len(p) <= cfg.max_tokens and to_line(p) != own:
+                out.setdefault(to_line(p), p)
+    return list(out.values())
+
+
 @dataclass(frozen=True)
 class Round:
     """One round, as the result records it."""
@@ -162,6 +179,9 @@ def refine(
     tune = CEMConfig(polish_evals=cfg.polish_evals, polish_sigma=cfg.polish_sigma)
     for r in range(cfg.rounds):
         cands = insertions(cur.program, cfg)
+        if cfg.replace:
+            listed = {to_line(p) for p in cands}
+            cands += [p for p in replacements(cur.program, cfg) if to_line(p) not in listed]
         if not cands:
             break
         top = _race(cands, pool, cfg.race)

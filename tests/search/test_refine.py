@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -13,7 +14,7 @@ from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
 from leaps_mj.search.evaluate import evaluate
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, training_starts
-from leaps_mj.search.refine import RefineConfig, _race, insertions, refine
+from leaps_mj.search.refine import RefineConfig, _race, insertions, refine, replacements
 from leaps_mj.search.search import SearchConfig, result_json, run_search
 from leaps_mj.sim.arena import load_arena
 from leaps_mj.vae.checkpoint import load_vae
@@ -47,6 +48,30 @@ def test_every_block_is_guarded_by_every_rule_of_the_grid():
         "{ TURN 1.0; TURN 1.0; MOVE 0.06 } ELSE { MOVE 0.213 } }"
     )
     assert sidestep in cands
+
+
+def test_every_block_is_replaced_by_every_leaf_of_the_grid():
+    cfg = RefineConfig()
+    _, leaves = cfg.rules()
+    cands = replacements(SEEKER, cfg)
+    # three blocks x 31 leaves; none is the program itself
+    assert len(cands) == 3 * 31 == len({to_line(p) for p in cands})
+    assert SEEKER not in cands
+    assert parse("TURN 1.0; MOVE 0.06") in cands  # the whole body replaced: the rule removed
+    assert parse("IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { MOVE 0.06 }") in cands
+    short = replacements(SEEKER, RefineConfig(max_tokens=1, turns=(1.0,), moves=(0.06,)))
+    assert sorted(to_line(p) for p in short) == ["MOVE 0.060", "TURN 1.000"]  # the token limit
+
+
+def test_refine_lists_the_replacements_when_asked():
+    fit = FitnessConfig(per_corner=TINY.per_corner, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    cfg = replace(TINY, rounds=1, replace=True)
+    ins = {to_line(p) for p in insertions(SEEKER, cfg)}
+    new = [p for p in replacements(SEEKER, cfg) if to_line(p) not in ins]
+    with FitnessPool(pairs, fit, workers=1) as pool:
+        r = refine(Found(SEEKER, None, pool.score([SEEKER])[0]), pool, cfg, seed=0)
+    assert new and r.rounds[0].candidates == len(ins) + len(new)
 
 
 def test_candidates_stay_within_the_token_limit():
@@ -131,7 +156,6 @@ def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program(
         workers=1,
         refine=TINY,
     )
-    from dataclasses import replace
 
     from leaps_mj.search.cem import CEMConfig
 

@@ -18,7 +18,7 @@ unseen ones; with 256 the winner on them and on unseen starts agree far better.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from itertools import pairwise
 
@@ -102,31 +102,47 @@ class RefineConfig:
         return conds, leaves
 
 
+def _distinct(bodies: Iterable[tuple], cfg: RefineConfig, exclude: str = "") -> list[Program]:
+    """The programs of ``bodies`` within the token limit, canonical, first of each text kept."""
+    out: dict[str, Program] = {}
+    for body in bodies:
+        p = canonical(Program(body))
+        if len(p) <= cfg.max_tokens:
+            out.setdefault(to_line(p), p)
+    out.pop(exclude, None)
+    return list(out.values())
+
+
 def insertions(program: Program, cfg: RefineConfig) -> list[Program]:
     """Every program one guarded rule away from ``program`` (distinct, canonical, in order)."""
     conds, leaves = cfg.rules()
-    out: dict[str, Program] = {}
-    for path, block in blocks(program.body):
-        for c in conds:
-            for leaf in leaves:
-                p = canonical(Program(set_block(program.body, path, (If(c, leaf, block),))))
-                if len(p) <= cfg.max_tokens:
-                    out.setdefault(to_line(p), p)
-    return list(out.values())
+    return _distinct(
+        (
+            set_block(program.body, path, (If(c, leaf, block),))
+            for path, block in blocks(program.body)
+            for c in conds
+            for leaf in leaves
+        ),
+        cfg,
+    )
 
 
 def replacements(program: Program, cfg: RefineConfig) -> list[Program]:
     """Every program with one block replaced by one leaf of the grid (distinct, canonical, in
     order; the program itself excluded)."""
     _, leaves = cfg.rules()
-    out: dict[str, Program] = {}
-    own = to_line(program)
-    for path, _ in blocks(program.body):
-        for leaf in leaves:
-            p = canonical(Program(set_block(program.body, path, leaf)))
-            if len(p) <= cfg.max_tokens and to_line(p) != own:
-                out.setdefault(to_line(p), p)
-    return list(out.values())
+    bodies = (
+        set_block(program.body, path, leaf) for path, _ in blocks(program.body) for leaf in leaves
+    )
+    return _distinct(bodies, cfg, exclude=to_line(program))
+
+
+def candidates(program: Program, cfg: RefineConfig) -> list[Program]:
+    """What a round lists: the insertions, then (with ``cfg.replace``) the replacements."""
+    cands = insertions(program, cfg)
+    if cfg.replace:
+        cands = list({to_line(p): p for p in cands + replacements(program, cfg)}.values())
+    return cands
 
 
 @dataclass(frozen=True)
@@ -156,8 +172,7 @@ class RefineResult:
 def _race(cands: list[Program], pool: FitnessPool, race) -> list[Program]:
     """The survivors of the screening heats, best first (first of equals: stable)."""
     for per_corner, kept in race:
-        n = pool.screen_size(per_corner)
-        scores = pool.score(cands) if n is None else pool.score(cands, n)
+        scores = pool.score(cands, pool.screen_size(per_corner))
         order = np.argsort([-s.fitness for s in scores], kind="stable")[:kept]
         cands = [cands[i] for i in order]
     return cands
@@ -177,18 +192,15 @@ def refine(
     cur = start
     out = RefineResult(start=start, best=start, starts=len(pool.pairs))
     tune = CEMConfig(polish_evals=cfg.polish_evals, polish_sigma=cfg.polish_sigma)
+    n_tune = pool.screen_size(cfg.polish_per_corner)
     for r in range(cfg.rounds):
-        cands = insertions(cur.program, cfg)
-        if cfg.replace:
-            listed = {to_line(p) for p in cands}
-            cands += [p for p in replacements(cur.program, cfg) if to_line(p) not in listed]
+        cands = candidates(cur.program, cfg)
         if not cands:
             break
         top = _race(cands, pool, cfg.race)
         full = pool.score(top)
         ranked = sorted(zip(full, top, strict=True), key=lambda x: -x[0].fitness)
         best_listed = ranked[0][0].fitness
-        n_tune = pool.screen_size(cfg.polish_per_corner)
         tuned = [
             polish(Found(p, None, s), pool, tune, seed + 1000 * r + k, n=n_tune).program
             for k, (s, p) in enumerate(ranked[: cfg.polish_top])

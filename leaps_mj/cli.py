@@ -936,11 +936,14 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 
     def on_refine(rec) -> None:
         if bar is not None:
-            bar.set_description(f"refine {rec.round + 1}/{cfg.refine.rounds}")
+            bar.set_description(
+                f"refine {rec.round + 1}/{cfg.refine.rounds} chain {rec.chain + 1}"
+            )
             bar.set_postfix(best=f"{rec.best:.2f}", candidates=rec.candidates)
         else:
             print(
-                f"# refine round {rec.round + 1}: {rec.candidates} candidates, fitness "
+                f"# refine round {rec.round + 1} (chain {rec.chain + 1}): {rec.candidates} "
+                f"candidates, fitness "
                 f"{rec.best:.2f}{'' if rec.accepted else ' (no better: stop)'}",
                 file=sys.stderr,
             )
@@ -994,10 +997,17 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     )
     if result.refined is not None:
         r = result.refined
+        chains = len({x.chain for x in r.rounds})
+        rounds = len({(x.chain, x.round) for x in r.rounds if x.round > 0}) + 1
         print(
-            f"refinement: {len(r.rounds)} rounds, {r.evaluations} program episodes on "
+            f"refinement: {rounds} rounds on {chains} chains, {r.evaluations} program episodes on "
             f"{r.starts} training starts, fitness {r.start.score.fitness:.2f} -> "
             f"{r.best.score.fitness:.2f} there"
+            + (
+                f" (pruned from {len(r.start.program)} to {len(r.pruned.program)} tokens first)"
+                if r.pruned is not None and r.pruned is not r.start
+                else ""
+            )
         )
     print(
         f"{result.evaluations} program episodes, {result.distinct} distinct programs, "

@@ -24,7 +24,7 @@ from itertools import pairwise
 
 import numpy as np
 
-from leaps_mj.dsl.ast import Action, Cond, If, Program
+from leaps_mj.dsl.ast import Action, Cond, If, Program, While
 from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
@@ -55,6 +55,16 @@ class RefineConfig:
     CMA-ES four times the steps of a tuning on 256."""
     polish_sigma: float = 0.15
     """CMA-ES initial step, as a fraction of each parameter's range."""
+    prune_tolerance: float = 0.5
+    """Before the rounds, the program is cut to the shortest that removing rules reaches (an IF
+    replaced by one of its branches, a WHILE by its body or nothing) with a fitness within this
+    of the start's: a rule that barely pays blocks the rules that would (negative: no
+    pruning)."""
+    chains: int = 2
+    """Chains of rounds: the best ``chains`` programs of the first round (of distinct
+    structures, each better than the start) are each refined on, greedily, and the best program
+    any chain ends on is returned. Which rule a greedy search keeps first decides where it can
+    go, and the best first rule is often not the one that leads furthest."""
     replace: bool = False
     """Also list every block replaced by every leaf of the grid (an edit of a rule's action, or
     a rule removed with what it guarded), beside the insertions."""
@@ -80,6 +90,7 @@ class RefineConfig:
             and all(n >= 0 and k >= 1 for n, k in self.race)
             and all(a[0] <= b[0] and a[1] >= b[1] for a, b in pairwise(self.race)),
             "polish_top": self.polish_top >= 1,
+            "chains": self.chains >= 1,
             "polish_evals": self.polish_evals >= 0,
             "polish_per_corner": self.polish_per_corner >= 0,
             "polish_sigma": 0.0 < self.polish_sigma <= 1.0,
@@ -137,6 +148,54 @@ def replacements(program: Program, cfg: RefineConfig) -> list[Program]:
     return _distinct(bodies, cfg, exclude=to_line(program))
 
 
+def prunings(program: Program, cfg: RefineConfig) -> list[Program]:
+    """Every program one rule shorter than ``program``: an IF replaced by its THEN or its ELSE
+    branch, a WHILE by its body or by nothing (distinct, canonical, in order)."""
+
+    def spliced(body: tuple, i: int, inner: tuple) -> tuple:
+        return (*body[:i], *inner, *body[i + 1 :])
+
+    bodies = []
+    for path, block in blocks(program.body):
+        for i, s in enumerate(block):
+            if isinstance(s, If):
+                options = [s.then, s.orelse or ()]
+            elif isinstance(s, While):
+                options = [s.body, ()]
+            else:
+                continue
+            bodies += [set_block(program.body, path, spliced(block, i, o)) for o in options]
+    return _distinct(bodies, cfg, exclude=to_line(program))
+
+
+def prune(start: Found, pool: FitnessPool, cfg: RefineConfig) -> Found:
+    """The shortest program that removing rules from ``start`` reaches (one at a time, through
+    programs that all score within ``cfg.prune_tolerance`` of ``start``) with a fitness within
+    that of ``start``'s; of equal length the fitter, of equals the first found. ``start`` when
+    none is shorter. Scores on all of ``pool``'s starts."""
+    if cfg.prune_tolerance < 0:
+        return start
+    floor = start.score.fitness - cfg.prune_tolerance
+    best, frontier, seen = start, [start], {to_line(start.program)}
+    while frontier:
+        cands = [
+            p
+            for f in frontier
+            for p in prunings(f.program, cfg)
+            if to_line(p) not in seen and not seen.add(to_line(p))
+        ]
+        frontier = [
+            Found(p, None, s)
+            for p, s in zip(cands, pool.score(cands), strict=True)
+            if s.fitness >= floor
+        ]
+        for f in frontier:
+            key = (len(f.program), -f.score.fitness)
+            if key < (len(best.program), -best.score.fitness):
+                best = f
+    return best
+
+
 def candidates(program: Program, cfg: RefineConfig) -> list[Program]:
     """What a round lists: the insertions, then (with ``cfg.replace``) the replacements."""
     cands = insertions(program, cfg)
@@ -145,11 +204,17 @@ def candidates(program: Program, cfg: RefineConfig) -> list[Program]:
     return cands
 
 
+def structure(program: Program) -> str:
+    """The program's tokens without their parameters: what a tuning cannot change."""
+    return " ".join(Tok(int(i)).name for i in program.to_tokens().ids)
+
+
 @dataclass(frozen=True)
 class Round:
-    """One round, as the result records it."""
+    """One round of one chain, as the result records it."""
 
     round: int
+    chain: int  # round 0 is shared; its record is repeated for each chain it starts
     candidates: int
     best_listed: float  # best fitness among the listed candidates before tuning
     best: float  # the program's fitness after the round (unchanged when nothing beat it)
@@ -163,6 +228,7 @@ class Round:
 class RefineResult:
     start: Found
     best: Found
+    pruned: Found | None = None  # where the rounds started: ``start`` less the rules pruned
     rounds: list[Round] = field(default_factory=list)
     starts: int = 0  # training starts its fitness is measured on
     evaluations: int = 0
@@ -178,6 +244,39 @@ def _race(cands: list[Program], pool: FitnessPool, race) -> list[Program]:
     return cands
 
 
+def _finalists(
+    cur: Found, pool: FitnessPool, cfg: RefineConfig, seed: int, structures: int = 1
+) -> tuple[int, float, list[Found]]:
+    """One round from ``cur``: the number of candidates listed, the best fitness among them
+    untuned, and the finalists (the race's best ``polish_top``, and then the best of further
+    structures until ``structures`` are there, tuned and untuned) scored on all starts, best
+    first (first of equals: stable)."""
+    cands = candidates(cur.program, cfg)
+    if not cands:
+        return 0, float("-inf"), []
+    top = _race(cands, pool, cfg.race)
+    full = pool.score(top)
+    ranked = sorted(zip(full, top, strict=True), key=lambda x: -x[0].fitness)
+    tune = CEMConfig(polish_evals=cfg.polish_evals, polish_sigma=cfg.polish_sigma)
+    n_tune = pool.screen_size(cfg.polish_per_corner)
+    picked = ranked[: cfg.polish_top]
+    seen = {structure(p) for _, p in picked}
+    for s, p in ranked[cfg.polish_top :]:
+        if len(seen) >= structures:
+            break
+        if structure(p) not in seen:
+            seen.add(structure(p))
+            picked.append((s, p))
+    tuned = [
+        polish(Found(p, None, s), pool, tune, seed + k, n=n_tune).program
+        for k, (s, p) in enumerate(picked)
+    ]
+    # a tuning that won on its fewer starts may lose on all of them: the untuned stay in
+    finalists = [p for _, p in picked] + tuned
+    scored = [Found(p, None, s) for p, s in zip(finalists, pool.score(finalists), strict=True)]
+    return len(cands), ranked[0][0].fitness, sorted(scored, key=lambda f: -f.score.fitness)
+
+
 def refine(
     found: Found,
     pool: FitnessPool,
@@ -185,39 +284,23 @@ def refine(
     seed: int,
     on_round: Callable[[Round], None] | None = None,
 ) -> RefineResult:
-    """Adds rules to ``found.program`` while one makes it better on ``pool``'s starts."""
+    """Adds rules to ``found.program`` while one makes it better on ``pool``'s starts, along
+    ``cfg.chains`` chains that part after the first round; returns the best program any of them
+    ends on."""
     t0 = time.perf_counter()
     e0 = pool.evaluations
     start = Found(found.program, None, pool.score([found.program])[0])
-    cur = start
-    out = RefineResult(start=start, best=start, starts=len(pool.pairs))
-    tune = CEMConfig(polish_evals=cfg.polish_evals, polish_sigma=cfg.polish_sigma)
-    n_tune = pool.screen_size(cfg.polish_per_corner)
-    for r in range(cfg.rounds):
-        cands = candidates(cur.program, cfg)
-        if not cands:
-            break
-        top = _race(cands, pool, cfg.race)
-        full = pool.score(top)
-        ranked = sorted(zip(full, top, strict=True), key=lambda x: -x[0].fitness)
-        best_listed = ranked[0][0].fitness
-        tuned = [
-            polish(Found(p, None, s), pool, tune, seed + 1000 * r + k, n=n_tune).program
-            for k, (s, p) in enumerate(ranked[: cfg.polish_top])
-        ]
-        # a tuning that won on its fewer starts may lose on all of them: the untuned stay in
-        finalists = [p for _, p in ranked[: cfg.polish_top]] + tuned
-        nb = max(
-            (Found(p, None, s) for p, s in zip(finalists, pool.score(finalists), strict=True)),
-            key=lambda f: f.score.fitness,
-        )  # first of equals: stable
-        accepted = nb.score.fitness > cur.score.fitness + 1e-9
-        if accepted:
-            cur = nb
+    out = RefineResult(start=start, best=start, pruned=start, starts=len(pool.pairs))
+    if cfg.rounds == 0:
+        return out
+    base = out.pruned = prune(start, pool, cfg)
+
+    def record(r: int, chain: int, n: int, listed: float, cur: Found, accepted: bool) -> None:
         rec = Round(
             round=r,
-            candidates=len(cands),
-            best_listed=best_listed,
+            chain=chain,
+            candidates=n,
+            best_listed=listed,
             best=cur.score.fitness,
             accepted=accepted,
             evaluations=pool.evaluations - e0,
@@ -227,9 +310,31 @@ def refine(
         out.rounds.append(rec)
         if on_round is not None:
             on_round(rec)
-        if not accepted:
-            break
-    out.best = cur
+
+    def better(f: Found, than: Found) -> bool:
+        return f.score.fitness > than.score.fitness + 1e-9
+
+    n, listed, scored = _finalists(base, pool, cfg, seed, structures=cfg.chains)
+    heads: dict[str, Found] = {}  # the best finalist of each structure that beats the base
+    for f in scored:
+        if better(f, base) and len(heads) < cfg.chains:
+            heads.setdefault(structure(f.program), f)
+    if not heads:
+        record(0, 0, n, listed, base, False)
+    ends = []
+    for c, cur in enumerate(heads.values()):
+        record(0, c, n, listed, cur, True)
+        for r in range(1, cfg.rounds):
+            n, listed, scored = _finalists(cur, pool, cfg, seed + 1000 * r + 100_000 * c)
+            accepted = bool(scored) and better(scored[0], cur)
+            if accepted:
+                cur = scored[0]
+            record(r, c, n, listed, cur, accepted)
+            if not accepted:
+                break
+        ends.append(cur)
+    # the start stays in: pruning may have cost up to its tolerance (first of equals: stable)
+    out.best = max([start, *ends], key=lambda f: f.score.fitness)
     out.evaluations = pool.evaluations - e0
     out.seconds = time.perf_counter() - t0
     return out

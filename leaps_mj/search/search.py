@@ -140,6 +140,7 @@ def _refine_json(r: RefineResult | None) -> dict | None:
         return None
     return {
         "start": {"line": to_line(r.start.program), "fitness": asdict(r.start.score)},
+        "pruned": {"line": to_line(r.pruned.program), "fitness": asdict(r.pruned.score)},
         "best": {"line": to_line(r.best.program), "fitness": asdict(r.best.score)},
         "improved": r.best is not r.start,
         "training_starts": r.starts,

@@ -14,7 +14,16 @@ from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
 from leaps_mj.search.evaluate import evaluate
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, training_starts
-from leaps_mj.search.refine import RefineConfig, _race, insertions, refine, replacements
+from leaps_mj.search.refine import (
+    RefineConfig,
+    _race,
+    insertions,
+    prune,
+    prunings,
+    refine,
+    replacements,
+    structure,
+)
 from leaps_mj.search.search import SearchConfig, result_json, run_search
 from leaps_mj.sim.arena import load_arena
 from leaps_mj.vae.checkpoint import load_vae
@@ -90,6 +99,7 @@ def test_config_is_checked():
         {"race": ((4, 4), (8, 8))},
         {"polish_sigma": 0.0},
         {"polish_evals": -1},
+        {"chains": 0},
     ):
         with pytest.raises(ValueError):
             RefineConfig(**bad)
@@ -136,11 +146,14 @@ def test_refine_adds_the_sidestep_and_repeats_across_workers():
         programs.append(to_line(r.best.program))
         assert r.start.score == start and r.starts == len(pairs)
         assert r.best.score.fitness > start.fitness
-        assert r.rounds[0].accepted and r.rounds[0].best == pytest.approx(r.best.score.fitness)
-        assert [x.round for x in r.rounds] == list(range(len(r.rounds)))
+        assert r.rounds[0].accepted and r.rounds[0].chain == 0
+        assert r.best.score.fitness == max(x.best for x in r.rounds)
         assert r.evaluations == r.rounds[-1].evaluations > 0
-        # rounds stop at the first that finds nothing better
-        assert all(x.accepted for x in r.rounds[:-1])
+        for c in {x.chain for x in r.rounds}:
+            chain = [x for x in r.rounds if x.chain == c]
+            assert [x.round for x in chain] == list(range(len(chain)))
+            # a chain stops at the first round that finds nothing better
+            assert all(x.accepted for x in chain[:-1])
     assert programs[0] == programs[1]
     assert "NEAR_OBSTACLE" in programs[0]
 
@@ -172,3 +185,58 @@ def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program(
     if block["improved"]:
         assert doc["best"]["line"] == block["best"]["line"]
         assert r.heldout_before_polish is not r.heldout  # CEM's own best, judged alike
+
+
+def test_every_rule_can_be_pruned_to_either_branch():
+    p = parse("IF FACING_GOAL 0.5 { MOVE 0.1 } ELSE { WHILE NEAR_GOAL 0.2 DO { TURN 0.3 } }; TURN 0.4")
+    got = sorted(to_line(q) for q in prunings(p, RefineConfig()))
+    assert got == sorted(
+        [
+            "MOVE 0.100; TURN 0.400",
+            "WHILE NEAR_GOAL 0.200 DO { TURN 0.300 }; TURN 0.400",
+            "IF FACING_GOAL 0.500 { MOVE 0.100 } ELSE { TURN 0.300 }; TURN 0.400",
+            "IF FACING_GOAL 0.500 { MOVE 0.100 } ELSE { }; TURN 0.400",
+        ]
+    )
+    assert prunings(parse("MOVE 0.1; TURN 0.2"), RefineConfig()) == []
+
+
+def test_pruning_removes_what_does_not_pay_and_keeps_what_does():
+    fit = FitnessConfig(per_corner=8, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    # examples/two_rules.prog, and the same with a guard inside its ELSE that never holds there
+    live = parse(
+        "IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { IF NEAR_OBSTACLE 0.087 { TURN 1.0; "
+        "TURN 0.976; MOVE 0.286 } ELSE { MOVE 0.056 } }"
+    )
+    dead = parse(
+        "IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { IF NEAR_OBSTACLE 0.087 { TURN 1.0; "
+        "TURN 0.976; MOVE 0.286 } ELSE { IF NEAR_OBSTACLE 0.085 { TURN 1.0 } ELSE { MOVE 0.056 } } }"
+    )
+    with FitnessPool(pairs, fit, workers=1) as pool:
+        start = Found(dead, None, pool.score([dead])[0])
+        strict = prune(start, pool, RefineConfig(prune_tolerance=0.0))
+        assert to_line(strict.program) == to_line(live)
+        assert strict.score.fitness > start.score.fitness  # the same episodes, fewer tokens
+        assert prune(start, pool, RefineConfig(prune_tolerance=-1.0)) is start
+        # with room enough every rule goes, down to a rule-free program
+        loose = prune(start, pool, RefineConfig(prune_tolerance=1e9))
+        assert "IF" not in to_line(loose.program)
+
+
+def test_chains_part_after_the_first_round_and_the_best_end_wins():
+    fit = FitnessConfig(per_corner=TINY.per_corner, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    cfg = replace(TINY, turns=(1.0, -1.0), moves=(0.06, 0.3))
+    with FitnessPool(pairs, fit, workers=1) as pool:
+        found = Found(SEEKER, None, pool.score([SEEKER])[0])
+        one = refine(found, pool, replace(cfg, chains=1), seed=0)
+        two = refine(found, pool, replace(cfg, chains=2), seed=0)
+    assert {x.chain for x in one.rounds} == {0}
+    assert {x.chain for x in two.rounds} == {0, 1}
+    heads = [x for x in two.rounds if x.round == 0]
+    assert len({structure(parse(h.program)) for h in heads}) == 2  # distinct structures
+    assert heads[0].best >= heads[1].best  # best first
+    # the second structure's finalists join the first round's: its head is no worse
+    assert heads[0].best >= one.rounds[0].best
+    assert two.best.score.fitness == max(x.best for x in two.rounds)

@@ -238,9 +238,12 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     monkeypatch.setattr(refine_mod, "RefineConfig", tiny)
     doc = _search(tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1")
     out, err = capsys.readouterr()
-    assert "refinement: 1 rounds" in out and f"on {TINY.per_corner} training starts" in out
-    assert "# refine round 1:" in err
+    assert "refinement: 1 rounds on " in out and f"on {TINY.per_corner} training starts" in out
+    assert "# refine round 1 (chain 1):" in err
     assert "--refine 1 " in (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
-    assert doc["config"]["refine"]["rounds"] == 1 and len(doc["refine"]["rounds"]) == 1
+    assert doc["config"]["refine"]["rounds"] == 1
+    # one round: each chain's record is the shared first round
+    assert {x["round"] for x in doc["refine"]["rounds"]} == {0}
+    assert 1 <= len(doc["refine"]["rounds"]) <= TINY.chains
     assert main([*doc["eval_command"].split()[1:], "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]

@@ -722,7 +722,8 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         type=_int_in(0, 100),
         default=0,
         metavar="ROUNDS",
-        help="after CEM, add up to ROUNDS rules by enumerated insertion (default 0: off)",
+        help="after CEM, prune its best and add up to ROUNDS rules by enumerated insertion, "
+        "along two chains (default 0: off)",
     )
 
 

@@ -1,6 +1,6 @@
 """Refinement's cost against its result: settings of the stage from one fixed start.
 
-    .venv/bin/python scripts/bench_refine.py            # every setting, (1, 1), ~12 minutes
+    .venv/bin/python scripts/bench_refine.py            # every setting, (1, 1), ~16 minutes
     .venv/bin/python scripts/bench_refine.py --only default --rounds 1
     .venv/bin/python scripts/bench_refine.py --json
 
@@ -27,15 +27,18 @@ from leaps_mj.sim.arena import load_arena
 
 START = "IF FACING_GOAL 1.188 { MOVE 0.332; TURN 0.378 } ELSE { TURN -0.850 }"
 
+ONE_CHAIN = dict(chains=1, prune_tolerance=-1.0)  # the stage before pruning and chains
+
 SETTINGS = {
     # the stage before its screening heats: 16 starts a corner, then its best 4 of 24 tuned on
     # all 256 starts a corner with 12,000 episodes each (today the untuned finalists are kept in
     # the last comparison too)
-    "earlier": dict(race=((16, 24),), polish_per_corner=0, polish_evals=12_000),
-    "tune-on-64": dict(race=((16, 24),)),
-    "tune-on-64-3000": dict(race=((16, 24),), polish_evals=3_000),
-    "default": {},
-    "tune-on-32-3000": dict(polish_per_corner=32, polish_evals=3_000),
+    "earlier": dict(race=((16, 24),), polish_per_corner=0, polish_evals=12_000, **ONE_CHAIN),
+    "tune-on-64": dict(race=((16, 24),), **ONE_CHAIN),
+    "tune-on-64-3000": dict(race=((16, 24),), polish_evals=3_000, **ONE_CHAIN),
+    "heats": dict(ONE_CHAIN),
+    "tune-on-32-3000": dict(polish_per_corner=32, polish_evals=3_000, **ONE_CHAIN),
+    "default": {},  # heats, pruning and two chains
 }
 
 

@@ -10,6 +10,14 @@ step lengths). The candidates are screened on a prefix of the training starts, t
 scored on all of them, the best few have their parameters tuned (the polish, CMA-ES), and the
 best of those replaces the program if it beats it. Rounds repeat until one finds nothing better.
 
+Two things make the stage less dependent on the program CEM hands it. First the program is
+pruned: cut to the shortest that removing rules reaches with a fitness within a tolerance of it,
+because CEM's bests often carry rules that barely pay (a guard that never holds, a turn that
+helps a few starts), and a greedy stage cannot take them out once the rules that would pay need
+their place. Then the rounds run along two chains that part after the first round, each started
+by the best first rule of its own structure: which rule a greedy search keeps first decides
+where it can go, and the best first rule is often not the one that leads furthest.
+
 It scores on its own, larger set of training starts (``per_corner``): with 64 a corner, picking
 the best of ~2,000 listed candidates picked programs that won 98% of those starts and 86% of
 unseen ones; with 256 the winner on them and on unseen starts agree far better.

@@ -937,9 +937,7 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 
     def on_refine(rec) -> None:
         if bar is not None:
-            bar.set_description(
-                f"refine {rec.round + 1}/{cfg.refine.rounds} chain {rec.chain + 1}"
-            )
+            bar.set_description(f"refine {rec.round + 1}/{cfg.refine.rounds} chain {rec.chain + 1}")
             bar.set_postfix(best=f"{rec.best:.2f}", candidates=rec.candidates)
         else:
             print(

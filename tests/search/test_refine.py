@@ -188,7 +188,9 @@ def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program(
 
 
 def test_every_rule_can_be_pruned_to_either_branch():
-    p = parse("IF FACING_GOAL 0.5 { MOVE 0.1 } ELSE { WHILE NEAR_GOAL 0.2 DO { TURN 0.3 } }; TURN 0.4")
+    p = parse(
+        "IF FACING_GOAL 0.5 { MOVE 0.1 } ELSE { WHILE NEAR_GOAL 0.2 DO { TURN 0.3 } }; TURN 0.4"
+    )
     got = sorted(to_line(q) for q in prunings(p, RefineConfig()))
     assert got == sorted(
         [
@@ -211,7 +213,8 @@ def test_pruning_removes_what_does_not_pay_and_keeps_what_does():
     )
     dead = parse(
         "IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { IF NEAR_OBSTACLE 0.087 { TURN 1.0; "
-        "TURN 0.976; MOVE 0.286 } ELSE { IF NEAR_OBSTACLE 0.085 { TURN 1.0 } ELSE { MOVE 0.056 } } }"
+        "TURN 0.976; MOVE 0.286 } ELSE { IF NEAR_OBSTACLE 0.085 { TURN 1.0 } "
+        "ELSE { MOVE 0.056 } } }"
     )
     with FitnessPool(pairs, fit, workers=1) as pool:
         start = Found(dead, None, pool.score([dead])[0])

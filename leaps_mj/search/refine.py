@@ -68,6 +68,10 @@ class RefineConfig:
     replaced by one of its branches, a WHILE by its body or nothing) with a fitness within this
     of the start's: a rule that barely pays blocks the rules that would (negative: no
     pruning)."""
+    prune_beam: int = 64
+    """Programs the pruning keeps of each step, the fittest first (it steps breadth-first
+    through removals; on few training starts many tie within the tolerance and the steps grow
+    combinatorially: 12-54 a step for the shipped VAE's 64-token programs on 256 starts)."""
     chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program
@@ -99,6 +103,7 @@ class RefineConfig:
             and all(a[0] <= b[0] and a[1] >= b[1] for a, b in pairwise(self.race)),
             "polish_top": self.polish_top >= 1,
             "chains": self.chains >= 1,
+            "prune_beam": self.prune_beam >= 1,
             "polish_evals": self.polish_evals >= 0,
             "polish_per_corner": self.polish_per_corner >= 0,
             "polish_sigma": 0.0 < self.polish_sigma <= 1.0,
@@ -197,6 +202,8 @@ def prune(start: Found, pool: FitnessPool, cfg: RefineConfig) -> Found:
             for p, s in zip(cands, pool.score(cands), strict=True)
             if s.fitness >= floor
         ]
+        if len(frontier) > cfg.prune_beam:
+            frontier = sorted(frontier, key=lambda f: -f.score.fitness)[: cfg.prune_beam]
         for f in frontier:
             key = (len(f.program), -f.score.fitness)
             if key < (len(best.program), -best.score.fitness):

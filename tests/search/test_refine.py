@@ -40,6 +40,7 @@ TINY = RefineConfig(
     thresholds={Tok.NEAR_OBSTACLE: (0.09,)},
     turns=(1.0,),
     moves=(0.06,),
+    prune_beam=4,  # on 8 starts many prunings of a 64-token program tie
 )
 
 
@@ -100,6 +101,7 @@ def test_config_is_checked():
         {"polish_sigma": 0.0},
         {"polish_evals": -1},
         {"chains": 0},
+        {"prune_beam": 0},
     ):
         with pytest.raises(ValueError):
             RefineConfig(**bad)
@@ -225,6 +227,8 @@ def test_pruning_removes_what_does_not_pay_and_keeps_what_does():
         # with room enough every rule goes, down to a rule-free program
         loose = prune(start, pool, RefineConfig(prune_tolerance=1e9))
         assert "IF" not in to_line(loose.program)
+        narrow = prune(start, pool, RefineConfig(prune_tolerance=1e9, prune_beam=1))
+        assert "IF" not in to_line(narrow.program)  # one program a step still gets there
 
 
 def test_chains_part_after_the_first_round_and_the_best_end_wins():

@@ -348,8 +348,9 @@ def refine(
             if not accepted:
                 break
         ends.append(cur)
-    # the start stays in: pruning may have cost up to its tolerance (first of equals: stable)
-    out.best = max([start, *ends], key=lambda f: f.score.fitness)
+    # the start stays in: pruning may have cost up to its tolerance (first of equals: stable);
+    # so does the pruned program, which may beat the start when no chain beat it
+    out.best = max([start, base, *ends], key=lambda f: f.score.fitness)
     out.evaluations = pool.evaluations - e0
     out.seconds = time.perf_counter() - t0
     return out

@@ -16,6 +16,7 @@ from leaps_mj.sim.variants import BASE
 
 COLUMNS = (
     ("vae", "VAE"),
+    ("epochs", "epochs"),
     ("token_loss", "token loss"),
     ("param_mse", "param MSE"),
     ("token_acc", "token acc"),
@@ -41,6 +42,8 @@ REFERENCE_NOTE = (
 @dataclass
 class VaeRow:
     vae: str
+    epochs: int
+    """Epochs the VAE trained: the sweep's ``vae_epochs``, more where it trained on to the floor."""
     token_loss: float
     param_mse: float
     token_acc: float
@@ -74,6 +77,7 @@ def rows(lines: list[dict]) -> list[VaeRow]:
         out.append(
             VaeRow(
                 vae=unit,
+                epochs=r["outputs"].get("epochs", len(r["outputs"]["history"])),
                 token_loss=last["loss/token"],
                 param_mse=last["loss/param"],
                 token_acc=r["outputs"]["test"]["token_acc"],

@@ -58,6 +58,12 @@ class SweepConfig:
     vae_warmup_steps: int = 2000
     """The VAE's learning-rate warm-up (TrainConfig's; 200 left one VAE in two short of the
     accuracy targets)."""
+    vae_min_program_acc: float = 0.95
+    """The VAE floor: a VAE whose whole-program accuracy on the validation split is below it
+    after ``vae_epochs`` trains on, ``vae_extra_epochs`` at a time (the schedule stretches),
+    up to ``vae_max_epochs``. The test split, which decides nothing, gives the reported figures."""
+    vae_extra_epochs: int = 5
+    vae_max_epochs: int = 20
     latent_dim: int = 64
     hidden_dim: int = 128
     ppo_timesteps: int = 20_000
@@ -71,13 +77,25 @@ class SweepConfig:
     """``random``: one corner drawn per search (the reference); ``all``: every corner at once."""
 
     def __post_init__(self) -> None:
-        for name in ("vaes", "ppos", "cems", "programs", "vae_epochs", "ppo_timesteps"):
+        for name in (
+            "vaes",
+            "ppos",
+            "cems",
+            "programs",
+            "vae_epochs",
+            "vae_extra_epochs",
+            "ppo_timesteps",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.goal not in ("random", "all"):
             raise ValueError(f"goal must be 'random' or 'all', got {self.goal!r}")
+        if self.vae_max_epochs < self.vae_epochs:
+            raise ValueError(
+                f"vae_max_epochs ({self.vae_max_epochs}) must be >= vae_epochs ({self.vae_epochs})"
+            )
 
 
 PRESETS: dict[str, SweepConfig] = {
@@ -90,6 +108,8 @@ PRESETS: dict[str, SweepConfig] = {
         max_tokens=24,
         vae_epochs=1,
         vae_warmup_steps=200,
+        vae_min_program_acc=0.0,
+        vae_max_epochs=1,
         latent_dim=8,
         hidden_dim=32,
         ppo_timesteps=64,
@@ -137,6 +157,9 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                     "seed": seed(i, 0xFAE),
                     "epochs": cfg.vae_epochs,
                     "warmup_steps": cfg.vae_warmup_steps,
+                    "min_program_acc": cfg.vae_min_program_acc,
+                    "extra_epochs": cfg.vae_extra_epochs,
+                    "max_epochs": cfg.vae_max_epochs,
                     "latent_dim": cfg.latent_dim,
                     "hidden_dim": cfg.hidden_dim,
                     "max_tokens": cfg.max_tokens,
@@ -237,21 +260,34 @@ def _vae(c: dict, tmp: Path) -> dict:
     model = VAEConfig(
         latent_dim=c["latent_dim"], hidden_dim=c["hidden_dim"], max_tokens=c["max_tokens"]
     )
-    result = train(
-        data,
-        tmp / "run",
-        model,
-        TrainConfig(
-            epochs=c["epochs"], seed=c["seed"], warmup_steps=c["warmup_steps"], num_threads=1
-        ),
-        progress=False,
-    )
+    epochs = c["epochs"]
+    while True:
+        result = train(
+            data,
+            tmp / "run",
+            model,
+            TrainConfig(
+                epochs=epochs, seed=c["seed"], warmup_steps=c["warmup_steps"], num_threads=1
+            ),
+            resume=True,
+            progress=False,
+        )
+        seconds = result.seconds  # on resume, the whole run so far
+        val_acc = result.metrics["val/program_acc"]
+        if val_acc >= c.get("min_program_acc", 0.0) or epochs >= c.get("max_epochs", epochs):
+            break
+        epochs = min(epochs + c["extra_epochs"], c["max_epochs"])
     export_weights(tmp / "run" / "checkpoint.pt", tmp / "vae.pt")
     vae = load_vae(tmp / "vae.pt")
     test = evaluate(vae, read_split(data, "test"), rng=np.random.default_rng(c["seed"]))
     history = [json.loads(x) for x in (tmp / "run" / "metrics.jsonl").read_text().splitlines()]
     return {
-        "outputs": {"history": history, "test": test.to_dict(), "seconds": result.seconds},
+        "outputs": {
+            "history": history,
+            "test": test.to_dict(),
+            "seconds": seconds,
+            "epochs": epochs,
+        },
         "files": {"vae.pt": (tmp / "vae.pt").read_bytes()},
     }
 

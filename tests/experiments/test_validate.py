@@ -65,8 +65,9 @@ def test_table_numbers_equal_those_recomputed_from_the_results(sweep, capsys):
             np.mean([c["heldout"]["success_rate"] for c in cems])
         )
         assert r.token_loss == by[r.vae]["outputs"]["history"][-1]["loss/token"]
+        assert r.epochs == by[r.vae]["outputs"]["epochs"] == 1
     csv = (sweep / "table.csv").read_text().splitlines()
-    assert csv[0].startswith("vae,token_loss") and len(csv) == 3
+    assert csv[0].startswith("vae,epochs,token_loss") and len(csv) == 3
     # `leaps-mj report` rebuilds the same table from the results file alone.
     before = (sweep / "table.md").read_text()
     (sweep / "table.md").unlink()
@@ -164,3 +165,21 @@ def test_a_damaged_line_before_the_last_is_named_not_cut(sweep, tmp_path, capsys
         == f"{out / RESULTS}:2: not a results record; fix or remove that line"
     )
     assert (out / RESULTS).read_bytes() == before  # nothing lost
+
+
+def test_a_vae_below_the_floor_trains_on_to_the_cap(tmp_path):
+    from leaps_mj.experiments.validate import run_unit
+
+    quick = PRESETS["quick"]
+    units = {u.id: u for u in plan(quick)}
+    data = run_unit("dataset", units["dataset"].config, {})
+    inputs = {f"dataset/{name}": blob for name, blob in data["files"].items()}
+    config = {**units["vae0"].config, "extra_epochs": 1, "max_epochs": 3}
+    floor = run_unit("vae", {**config, "min_program_acc": 1.01}, inputs)  # a floor none meets
+    assert floor["outputs"]["epochs"] == 3 and len(floor["outputs"]["history"]) == 3
+    met = run_unit("vae", {**config, "min_program_acc": 0.0}, inputs)
+    assert met["outputs"]["epochs"] == 1 and len(met["outputs"]["history"]) == 1
+    # The first epoch is the same run either way: training on stretches the schedule after it.
+    assert (
+        floor["outputs"]["history"][0]["loss/token"] == met["outputs"]["history"][0]["loss/token"]
+    )

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
 
@@ -45,6 +45,9 @@ class InterpreterConfig:
     """Budget of condition evaluations: bounds nested loops that execute no primitive."""
     explain: bool = False
     """Record a StepRecord per primitive (statement, source line, conditions that led there)."""
+    coverage: bool = False
+    """Record where the run went (:class:`Coverage`): what decides which edits of the program
+    could have changed it."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -99,6 +102,43 @@ class StepRecord:
         return text
 
 
+COVERAGE_KINDS: tuple[Tok, ...] = (
+    Tok.NEAR_GOAL,
+    Tok.FACING_GOAL,
+    Tok.NEAR_OBSTACLE,
+    Tok.NEAR_BORDER,
+)
+"""The quantities :class:`Coverage` measures at each block entry, in this order."""
+
+BlockPath = tuple[tuple[int, str], ...]
+"""A block of a program: () is its body, each (i, branch) steps into statement i's ``body``,
+``then`` or ``orelse`` (as :func:`leaps_mj.search.mutate.blocks` lists them)."""
+
+
+@dataclass
+class Coverage:
+    """Where one run went, enough to tell which edits could not have changed it.
+
+    Attributes:
+        blocks: block path -> (entries, lowest, highest): how often the block was entered and the
+            least and greatest of each COVERAGE_KINDS quantity measured at those entries. A
+            condition tested at the top of that block would have held at some entry exactly when
+            the lowest value is below its threshold (the highest at or above it, under an odd
+            number of NOTs).
+        ifs: (block path, index) of an IF -> [times its condition held, times it did not].
+        whiles: (block path, index) of a WHILE -> [its body ever ran, some entry ran it other
+            than exactly once].
+        evals: Condition evaluations of the run.
+        end: Why it stopped.
+    """
+
+    blocks: dict[BlockPath, tuple[int, list[float], list[float]]] = field(default_factory=dict)
+    ifs: dict[tuple[BlockPath, int], list[int]] = field(default_factory=dict)
+    whiles: dict[tuple[BlockPath, int], list[bool]] = field(default_factory=dict)
+    evals: int = 0
+    end: EndReason | None = None
+
+
 @dataclass(frozen=True)
 class RunResult:
     steps: int
@@ -109,6 +149,7 @@ class RunResult:
     passes: int  # passes over the program started
     end: EndReason
     trace: tuple[StepRecord, ...] | None  # None unless InterpreterConfig.explain
+    coverage: Coverage | None = None  # None unless InterpreterConfig.coverage
 
 
 class _Stop(Exception):
@@ -183,13 +224,73 @@ class _Run:
             while True:
                 self.passes += 1
                 before = self.steps
-                self._block(program.body, False)
+                self._top(program.body)
                 if self.cfg.mode == "once":
                     return EndReason.PROGRAM_END
                 if self.steps == before:
                     return EndReason.NO_PROGRESS
         except _Stop as stop:
             return stop.reason
+
+    def _top(self, body: tuple[Stmt, ...]) -> None:
+        self._block(body, False)
+
+
+class _CoverRun(_Run):
+    """A run that records its :class:`Coverage` (a separate class: the plain hot path pays
+    nothing for it)."""
+
+    def __init__(self, world: World, cfg: InterpreterConfig):
+        super().__init__(world, cfg)
+        self.coverage = Coverage()
+
+    def _top(self, body: tuple[Stmt, ...]) -> None:
+        self._cover(body, False, ())
+
+    def _cover(self, body: tuple[Stmt, ...], nested: bool, path: BlockPath) -> None:
+        values = [self.world.measure(k) for k in COVERAGE_KINDS]
+        seen = self.coverage.blocks.get(path)
+        if seen is None:
+            self.coverage.blocks[path] = (1, values, list(values))
+        else:
+            lo, hi = seen[1], seen[2]
+            self.coverage.blocks[path] = (
+                seen[0] + 1,
+                [min(a, b) for a, b in zip(lo, values, strict=True)],
+                [max(a, b) for a, b in zip(hi, values, strict=True)],
+            )
+        for i, s in enumerate(body):
+            self.reached[id(s)] = s
+            if type(s) is Action:
+                self._act(s, nested)
+            elif type(s) is While:
+                rec = self.coverage.whiles.setdefault((path, i), [False, False])
+                ran = 0
+                try:
+                    for _ in range(self.cfg.while_cap):
+                        holds = self._test("WHILE", s.cond, s.line)
+                        if holds:
+                            ran += 1
+                            rec[0] = True
+                            self._cover(s.body, True, (*path, (i, "body")))
+                        if self.trace is not None:
+                            self.because.pop()
+                        if not holds:
+                            break
+                finally:  # a run that stops inside the loop stops the same way with its body
+                    if ran != 1:
+                        rec[1] = True
+            else:
+                assert type(s) is If
+                rec = self.coverage.ifs.setdefault((path, i), [0, 0])
+                holds = self._test("IF", s.cond, s.line)
+                rec[0 if holds else 1] += 1
+                if holds:
+                    self._cover(s.then, True, (*path, (i, "then")))
+                elif s.orelse is not None:
+                    self._cover(s.orelse, True, (*path, (i, "orelse")))
+                if self.trace is not None:
+                    self.because.pop()
 
 
 def _own_tokens(s: Stmt) -> int:
@@ -204,8 +305,12 @@ def _own_tokens(s: Stmt) -> int:
 def run_program(program: Program, world: World, cfg: InterpreterConfig | None = None) -> RunResult:
     """Runs ``program`` on ``world`` until the program, the budget or the episode ends."""
     cfg = cfg or InterpreterConfig()
-    r = _Run(world, cfg)
+    r = _CoverRun(world, cfg) if cfg.coverage else _Run(world, cfg)
     end = r.run(program)
+    coverage = None
+    if isinstance(r, _CoverRun):
+        coverage = r.coverage
+        coverage.evals, coverage.end = r.evals, end
     return RunResult(
         steps=r.steps,
         steps_in_control=r.in_control,
@@ -215,4 +320,5 @@ def run_program(program: Program, world: World, cfg: InterpreterConfig | None = 
         passes=r.passes,
         end=end,
         trace=tuple(r.trace) if r.trace is not None else None,
+        coverage=coverage,
     )

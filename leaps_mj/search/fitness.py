@@ -210,19 +210,24 @@ def _init_pool_worker(pairs: list[Pair], mode: str, arenas: list | None = None) 
     _init_worker(pairs, mode, arenas)
 
 
-def _run(job: tuple[Program, int, int]) -> tuple[np.ndarray, np.ndarray, int]:
-    """Returns and successes of a program on the worker's training starts lo:hi, and the
-    primitives it ran."""
+def _run(job: tuple[Program, Sequence[int], bool]) -> tuple[np.ndarray, np.ndarray, int, list]:
+    """Returns and successes of a program on the worker's training starts of those indices, the
+    primitives it ran, and (when asked) each episode's interpreter ``Coverage``."""
+    from leaps_mj.dsl.interpreter import InterpreterConfig
     from leaps_mj.sim.rollout import rollout
 
-    program, lo, hi = job
+    program, idx, cover = job
     envs, pairs, mode = _WORKER["envs"], _WORKER["pairs"], _WORKER["mode"]
-    rets, wins, steps = np.empty(hi - lo), np.empty(hi - lo, bool), 0
-    for i, (goal, start) in enumerate(pairs[lo:hi]):
-        t = rollout(program, envs[lo + i], goal=goal, start=start, mode=mode)
-        rets[i], wins[i] = t.episode_return, t.success
+    interpreter = InterpreterConfig(coverage=True) if cover else None
+    rets, wins, steps, covs = np.empty(len(idx)), np.empty(len(idx), bool), 0, []
+    for k, i in enumerate(idx):
+        goal, start = pairs[i]
+        t = rollout(program, envs[i], goal=goal, start=start, mode=mode, interpreter=interpreter)
+        rets[k], wins[k] = t.episode_return, t.success
         steps += t.steps
-    return rets, wins, steps
+        if cover:
+            covs.append(t.coverage)
+    return rets, wins, steps, covs
 
 
 class FitnessPool:
@@ -251,6 +256,7 @@ class FitnessPool:
         self.workers = max(1, workers or (os.cpu_count() or 1))
         self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # text -> per-start results
         self.tokens: dict[str, int] = {}
+        self._coverage: dict[str, list] = {}
         self.evaluations = 0
         self.primitives = 0
         self._pool = None
@@ -277,30 +283,97 @@ class FitnessPool:
         n = per_corner * max(1, len(self.pairs) // self.cfg.per_corner)
         return n if 0 < n < len(self.pairs) else None
 
-    def score(self, programs: Sequence[Program], n: int | None = None) -> list[ProgramScore]:
+    def score(
+        self,
+        programs: Sequence[Program],
+        n: int | None = None,
+        same: Sequence[tuple[Program, np.ndarray] | None] | None = None,
+    ) -> list[ProgramScore]:
         """Scores of ``programs`` (canonical ones: see :func:`canonical`) on the first ``n``
-        training starts (None: all), in their order."""
+        training starts (None: all), in their order.
+
+        ``same``: per program, None or (base, mask): on the starts where ``mask`` (a bool array
+        over at least the first ``n`` starts) is True the program runs exactly as ``base`` did
+        (an edit the base's :meth:`coverage` shows was never reached), so those episodes are
+        copied from ``base``'s, which is scored first, and not run again.
+        """
         n = len(self.pairs) if n is None else min(n, len(self.pairs))
+        same = list(same) if same is not None else [None] * len(programs)
+        bases = {to_text(b[0]): b[0] for b in same if b is not None}
+        if bases:
+            self.score(list(bases.values()), n)
         texts = [to_text(p) for p in programs]
-        jobs: dict[str, tuple[Program, int, int]] = {}
-        for t, p in zip(texts, programs, strict=True):
+        jobs: dict[str, tuple[Program, int, np.ndarray, str | None, np.ndarray | None]] = {}
+        for t, p, b in zip(texts, programs, same, strict=True):
             have = len(self.runs[t][0]) if t in self.runs else 0
             if have < n and t not in jobs:
-                jobs[t] = (p, have, n)
+                idx = np.arange(have, n)
+                base, copied = None, None
+                if b is not None and to_text(b[0]) != t:
+                    base, copied = to_text(b[0]), np.asarray(b[1][have:n], bool)
+                    idx = idx[~copied]
+                jobs[t] = (p, have, idx, base, copied)
                 self.tokens[t] = len(p)
-        if jobs:
-            todo = list(jobs.values())
-            if self._pool is None:
-                raw = [_run(j) for j in todo]
-            else:
-                chunk = max(1, math.ceil(len(todo) / (4 * self.workers)))
-                raw = list(self._pool.map(_run, todo, chunksize=chunk))
-            for (t, (_, lo, hi)), (rets, wins, steps) in zip(jobs.items(), raw, strict=True):
-                old = self.runs.get(t, (np.empty(0), np.empty(0, bool)))
-                self.runs[t] = (np.concatenate([old[0], rets]), np.concatenate([old[1], wins]))
-                self.evaluations += hi - lo
+        todo = [(p, idx, False) for p, _, idx, _, _ in jobs.values() if len(idx)]
+        raw = iter(self._map(todo))
+        for t, (_, have, idx, base, copied) in jobs.items():
+            rets, wins = np.empty(n - have), np.empty(n - have, bool)
+            if base is not None:
+                rets[copied] = self.runs[base][0][have:n][copied]
+                wins[copied] = self.runs[base][1][have:n][copied]
+            if len(idx):
+                r, w, steps, _ = next(raw)
+                rets[idx - have], wins[idx - have] = r, w
+                self.evaluations += len(idx)
                 self.primitives += steps
+            old = self.runs.get(t, (np.empty(0), np.empty(0, bool)))
+            self.runs[t] = (np.concatenate([old[0], rets]), np.concatenate([old[1], wins]))
         return [self._summary(t, n) for t in texts]
+
+    def coverage(self, program: Program, known: dict[int, object] | None = None) -> list:
+        """Where ``program`` went on each training start (interpreter ``Coverage``s), for
+        telling which edits of it could change which episodes. ``known``: start index ->
+        coverage already known (e.g. carried over from the program it was edited from); the
+        other episodes are run again to record it, and counted."""
+        text = to_text(program)
+        if text in self._coverage:
+            return self._coverage[text]
+        known = known or {}
+        todo = np.array([i for i in range(len(self.pairs)) if i not in known], int)
+        chunk = max(1, math.ceil(len(todo) / (4 * self.workers)))
+        parts = [todo[k : k + chunk] for k in range(0, len(todo), chunk)]
+        out = dict(known)
+        for idx, (rets, wins, steps, covs) in zip(
+            parts, self._map([(program, idx, True) for idx in parts]), strict=True
+        ):
+            out.update(zip(idx.tolist(), covs, strict=True))
+            self.evaluations += len(idx)
+            self.primitives += steps
+            self._remember(text, program, idx, rets, wins)
+        covs = [out[i] for i in range(len(self.pairs))]
+        self._coverage = {text: covs}  # the latest program's only: they are large
+        return covs
+
+    def _remember(self, text: str, program: Program, idx, rets, wins) -> None:
+        """Keeps runs of ``program`` on starts ``idx`` that extend its known prefix."""
+        known = self.runs.get(text, (np.empty(0), np.empty(0, bool)))
+        r, w = list(known[0]), list(known[1])
+        got = dict(zip(idx.tolist(), zip(rets.tolist(), wins.tolist(), strict=True), strict=True))
+        while len(r) in got:
+            ret, win = got.pop(len(r))
+            r.append(ret)
+            w.append(win)
+        if len(r) > len(known[0]):
+            self.runs[text] = (np.array(r, float), np.array(w, bool))
+            self.tokens[text] = len(program)
+
+    def _map(self, jobs: list) -> list:
+        if not jobs:
+            return []
+        if self._pool is None:
+            return [_run(j) for j in jobs]
+        chunk = max(1, math.ceil(len(jobs) / (4 * self.workers)))
+        return list(self._pool.map(_run, jobs, chunksize=chunk))
 
     def _summary(self, text: str, n: int) -> ProgramScore:
         rets, wins = self.runs[text]

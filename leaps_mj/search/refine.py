@@ -33,6 +33,7 @@ from itertools import pairwise
 import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
+from leaps_mj.dsl.interpreter import COVERAGE_KINDS, Coverage, EndReason, InterpreterConfig
 from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
@@ -126,29 +127,49 @@ class RefineConfig:
         return conds, leaves
 
 
-def _distinct(bodies: Iterable[tuple], cfg: RefineConfig, exclude: str = "") -> list[Program]:
-    """The programs of ``bodies`` within the token limit, canonical, first of each text kept."""
-    out: dict[str, Program] = {}
-    for body in bodies:
+Edit = tuple
+"""What made a candidate from its program, for telling from the program's coverage where it
+cannot differ: ``("guard", block path, cond)`` (a rule at the top of that block),
+``("if", (block path, i), "then" | "orelse")`` (that IF replaced by a branch) or
+``("while", (block path, i), "body" | "")`` (that WHILE replaced by its body or by nothing)."""
+
+
+def _distinct_edits(
+    made: Iterable[tuple[tuple, Edit]], cfg: RefineConfig, exclude: str = ""
+) -> list[tuple[Program, Edit]]:
+    """The programs of ``made`` (bodies with their edits) within the token limit, canonical,
+    first of each text kept."""
+    out: dict[str, tuple[Program, Edit]] = {}
+    for body, edit in made:
         p = canonical(Program(body))
         if len(p) <= cfg.max_tokens:
-            out.setdefault(to_line(p), p)
+            out.setdefault(to_line(p), (p, edit))
     out.pop(exclude, None)
     return list(out.values())
 
 
-def insertions(program: Program, cfg: RefineConfig) -> list[Program]:
-    """Every program one guarded rule away from ``program`` (distinct, canonical, in order)."""
+def _distinct(bodies: Iterable[tuple], cfg: RefineConfig, exclude: str = "") -> list[Program]:
+    """The programs of ``bodies`` within the token limit, canonical, first of each text kept."""
+    return [p for p, _ in _distinct_edits(((b, None) for b in bodies), cfg, exclude)]
+
+
+def insertion_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, Edit]]:
+    """:func:`insertions`, each with its edit."""
     conds, leaves = cfg.rules()
-    return _distinct(
+    return _distinct_edits(
         (
-            set_block(program.body, path, (If(c, leaf, block),))
+            (set_block(program.body, path, (If(c, leaf, block),)), ("guard", path, c))
             for path, block in blocks(program.body)
             for c in conds
             for leaf in leaves
         ),
         cfg,
     )
+
+
+def insertions(program: Program, cfg: RefineConfig) -> list[Program]:
+    """Every program one guarded rule away from ``program`` (distinct, canonical, in order)."""
+    return [p for p, _ in insertion_edits(program, cfg)]
 
 
 def replacements(program: Program, cfg: RefineConfig) -> list[Program]:
@@ -161,24 +182,108 @@ def replacements(program: Program, cfg: RefineConfig) -> list[Program]:
     return _distinct(bodies, cfg, exclude=to_line(program))
 
 
-def prunings(program: Program, cfg: RefineConfig) -> list[Program]:
-    """Every program one rule shorter than ``program``: an IF replaced by its THEN or its ELSE
-    branch, a WHILE by its body or by nothing (distinct, canonical, in order)."""
+def pruning_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, Edit]]:
+    """:func:`prunings`, each with its edit."""
 
     def spliced(body: tuple, i: int, inner: tuple) -> tuple:
         return (*body[:i], *inner, *body[i + 1 :])
 
-    bodies = []
+    made = []
     for path, block in blocks(program.body):
         for i, s in enumerate(block):
             if isinstance(s, If):
-                options = [s.then, s.orelse or ()]
+                options = [("if", "then", s.then), ("if", "orelse", s.orelse or ())]
             elif isinstance(s, While):
-                options = [s.body, ()]
+                options = [("while", "body", s.body), ("while", "", ())]
             else:
                 continue
-            bodies += [set_block(program.body, path, spliced(block, i, o)) for o in options]
-    return _distinct(bodies, cfg, exclude=to_line(program))
+            made += [
+                (set_block(program.body, path, spliced(block, i, inner)), (kind, (path, i), keep))
+                for kind, keep, inner in options
+            ]
+    return _distinct_edits(made, cfg, exclude=to_line(program))
+
+
+def prunings(program: Program, cfg: RefineConfig) -> list[Program]:
+    """Every program one rule shorter than ``program``: an IF replaced by its THEN or its ELSE
+    branch, a WHILE by its body or by nothing (distinct, canonical, in order)."""
+    return [p for p, _ in pruning_edits(program, cfg)]
+
+
+MAX_EVALS = InterpreterConfig().max_evals
+
+
+def unchanged(edit: Edit, cov: Coverage) -> bool:
+    """Whether the program ``edit`` makes runs exactly as the program it edits did on the
+    episode whose coverage is ``cov``: a rule whose condition held at no entry of its block, an
+    IF whose dropped branch never ran, a WHILE that never looped (or always looped once, when
+    its body is kept). Conservative where the evaluation budget could tell them apart."""
+    if cov.end == EndReason.EVAL_BUDGET:
+        return False
+    kind, where, what = edit
+    if kind == "guard":
+        seen = cov.blocks.get(where)
+        if seen is None:
+            return True
+        entries, lo, hi = seen
+        if cov.evals + entries > MAX_EVALS:
+            return False
+        k = COVERAGE_KINDS.index(what.kind)
+        held = hi[k] >= what.threshold if what.nots % 2 else lo[k] < what.threshold
+        return not held
+    if kind == "if":
+        rec = cov.ifs.get(where)
+        return rec is None or rec[1 if what == "then" else 0] == 0
+    assert kind == "while", kind
+    rec = cov.whiles.get(where)
+    return rec is None or not rec[1 if what == "body" else 0]
+
+
+def _same(
+    pool: FitnessPool, base: Program, edits: list[Edit], covs: list | None = None
+) -> list[tuple[Program, np.ndarray]]:
+    """For each edit of ``base``: (base, the starts where its program runs as ``base`` did),
+    from ``covs``, base's coverage (None: the pool's)."""
+    covs = pool.coverage(base) if covs is None else covs
+    return [(base, np.array([unchanged(e, c) for c in covs], bool)) for e in edits]
+
+
+def carried(cov: Coverage, edit: Edit, program: Program) -> Coverage:
+    """The coverage of ``program`` pruned by ``edit`` on an episode that ``unchanged`` clears:
+    the same run, its paths renumbered (the spliced statements take the removed one's place)."""
+    kind, (at, i), keep = edit
+    assert kind in ("if", "while"), kind
+    stmt = dict(blocks(program.body))[at][i]
+    inner = getattr(stmt, keep) if keep else ()
+    m, d = len(inner or ()), len(at)
+
+    def block(q: tuple) -> tuple | None:  # a block path's new path; None: it is gone
+        if len(q) <= d or q[:d] != at:
+            return q
+        (j, br), rest = q[d], q[d + 1 :]
+        if j < i:
+            return q
+        if j > i:
+            return (*at, (j + m - 1, br), *rest)
+        if br != keep or not rest:  # the dropped branch, or the kept block itself: dissolved
+            return None
+        (k, br2), rest2 = rest[0], rest[1:]
+        return (*at, (i + k, br2), *rest2)
+
+    def stmt_key(key: tuple) -> tuple | None:
+        q, j = key
+        if q == at:
+            return None if j == i else (q, j if j < i else j + m - 1)
+        if len(q) == d + 1 and q[:d] == at and q[d] == (i, keep):
+            return (at, i + j)  # a statement of the kept block, now in its parent
+        nq = block(q)
+        return None if nq is None else (nq, j)
+
+    out = Coverage(evals=cov.evals, end=cov.end)  # evals: an upper bound (some tests are gone)
+    out.blocks = {nq: v for q, v in cov.blocks.items() if (nq := block(q)) is not None}
+    out.ifs = {nk: list(v) for k, v in cov.ifs.items() if (nk := stmt_key(k)) is not None}
+    out.whiles = {nk: list(v) for k, v in cov.whiles.items() if (nk := stmt_key(k)) is not None}
+    return out
 
 
 def prune(start: Found, pool: FitnessPool, cfg: RefineConfig) -> Found:
@@ -189,34 +294,43 @@ def prune(start: Found, pool: FitnessPool, cfg: RefineConfig) -> Found:
     if cfg.prune_tolerance < 0:
         return start
     floor = start.score.fitness - cfg.prune_tolerance
-    best, frontier, seen = start, [start], {to_line(start.program)}
+    best, seen = start, {to_line(start.program)}
+    # each program of the frontier with how it was made: (parent, its coverage, edit, mask),
+    # so its own coverage is the parent's carried over wherever the edit changed nothing
+    frontier: list[tuple[Found, tuple | None]] = [(start, None)]
     while frontier:
-        cands = [
-            p
-            for f in frontier
-            for p in prunings(f.program, cfg)
-            if to_line(p) not in seen and not seen.add(to_line(p))
-        ]
+        cands, same, made_by = [], [], []
+        for f, origin in frontier:
+            made = [
+                (p, e)
+                for p, e in pruning_edits(f.program, cfg)
+                if to_line(p) not in seen and not seen.add(to_line(p))
+            ]
+            if not made:
+                continue
+            known = None
+            if origin is not None:
+                parent, pcovs, edit, mask = origin
+                known = {int(k): carried(pcovs[k], edit, parent) for k in np.flatnonzero(mask)}
+            covs = pool.coverage(f.program, known)
+            sames = _same(pool, f.program, [e for _, e in made], covs)
+            for (p, e), sm in zip(made, sames, strict=True):
+                cands.append(p)
+                same.append(sm)
+                made_by.append((f.program, covs, e, sm[1]))
+        scores = pool.score(cands, same=same)
         frontier = [
-            Found(p, None, s)
-            for p, s in zip(cands, pool.score(cands), strict=True)
+            (Found(p, None, s), o)
+            for p, s, o in zip(cands, scores, made_by, strict=True)
             if s.fitness >= floor
         ]
         if len(frontier) > cfg.prune_beam:
-            frontier = sorted(frontier, key=lambda f: -f.score.fitness)[: cfg.prune_beam]
-        for f in frontier:
+            frontier = sorted(frontier, key=lambda fo: -fo[0].score.fitness)[: cfg.prune_beam]
+        for f, _ in frontier:
             key = (len(f.program), -f.score.fitness)
             if key < (len(best.program), -best.score.fitness):
                 best = f
     return best
-
-
-def candidates(program: Program, cfg: RefineConfig) -> list[Program]:
-    """What a round lists: the insertions, then (with ``cfg.replace``) the replacements."""
-    cands = insertions(program, cfg)
-    if cfg.replace:
-        cands = list({to_line(p): p for p in cands + replacements(program, cfg)}.values())
-    return cands
 
 
 def structure(program: Program) -> str:
@@ -250,13 +364,17 @@ class RefineResult:
     seconds: float = 0.0
 
 
-def _race(cands: list[Program], pool: FitnessPool, race) -> list[Program]:
-    """The survivors of the screening heats, best first (first of equals: stable)."""
+def _race(
+    cands: list[Program], pool: FitnessPool, race, same: list | None = None
+) -> tuple[list[Program], list | None]:
+    """The survivors of the screening heats, best first (first of equals: stable), and their
+    ``same`` (see :meth:`FitnessPool.score`)."""
     for per_corner, kept in race:
-        scores = pool.score(cands, pool.screen_size(per_corner))
+        scores = pool.score(cands, pool.screen_size(per_corner), same=same)
         order = np.argsort([-s.fitness for s in scores], kind="stable")[:kept]
         cands = [cands[i] for i in order]
-    return cands
+        same = [same[i] for i in order] if same is not None else None
+    return cands, same
 
 
 def _finalists(
@@ -266,11 +384,18 @@ def _finalists(
     untuned, and the finalists (the race's best ``polish_top``, and then the best of further
     structures until ``structures`` are there, tuned and untuned) scored on all starts, best
     first (first of equals: stable)."""
-    cands = candidates(cur.program, cfg)
+    made = insertion_edits(cur.program, cfg)
+    cands, edits = [p for p, _ in made], [e for _, e in made]
+    if cfg.replace:  # a replacement changes its block wherever that runs: nothing to copy
+        listed = set(map(to_line, cands))
+        extra = [p for p in replacements(cur.program, cfg) if to_line(p) not in listed]
+        cands, edits = cands + extra, edits + [None] * len(extra)
     if not cands:
         return 0, float("-inf"), []
-    top = _race(cands, pool, cfg.race)
-    full = pool.score(top)
+    covered = _same(pool, cur.program, [e for e in edits if e is not None])[::-1]
+    same = [covered.pop() if e is not None else None for e in edits]
+    top, same = _race(cands, pool, cfg.race, same)
+    full = pool.score(top, same=same)
     ranked = sorted(zip(full, top, strict=True), key=lambda x: -x[0].fitness)
     tune = CEMConfig(polish_evals=cfg.polish_evals, polish_sigma=cfg.polish_sigma)
     n_tune = pool.screen_size(cfg.polish_per_corner)

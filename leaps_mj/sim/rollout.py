@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from leaps_mj.dsl.ast import Action, Program
-from leaps_mj.dsl.interpreter import InterpreterConfig, StepRecord, run_program
+from leaps_mj.dsl.interpreter import Coverage, InterpreterConfig, StepRecord, run_program
 from leaps_mj.dsl.printer import stmt_head, to_text
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim.primitives import REWARD_PARTS, PrimitiveOutcome
@@ -36,6 +36,8 @@ class Trajectory:
         end: Why the interpreter stopped (EndReason value).
         steps_in_control, steps_outside, tokens_used: The interpreter's counts.
         arena: The arena variant it ran in (None: the packaged arena), so a replay draws it.
+        coverage: Where the program went (an interpreter ``Coverage``), when the interpreter
+            config asked for it; else None.
     """
 
     program: str
@@ -55,6 +57,7 @@ class Trajectory:
     steps_outside: int
     tokens_used: int
     arena: Variant | None = None
+    coverage: Coverage | None = None
 
     @property
     def steps(self) -> int:
@@ -212,4 +215,5 @@ def rollout(
         steps_outside=result.steps_outside,
         tokens_used=result.tokens_used,
         arena=arena_variant(env.arena),
+        coverage=result.coverage,
     )

@@ -4,31 +4,42 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from leaps_mj.dsl.ast import If, walk
+from leaps_mj.dsl.ast import Cond, If, walk
+from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.printer import to_line, to_text
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
 from leaps_mj.search.evaluate import evaluate
-from leaps_mj.search.fitness import FitnessConfig, FitnessPool, training_starts
+from leaps_mj.search.fitness import FitnessConfig, FitnessPool, canonical, training_starts
 from leaps_mj.search.refine import (
     RefineConfig,
     _race,
+    _same,
+    carried,
+    insertion_edits,
     insertions,
     prune,
+    pruning_edits,
     prunings,
     refine,
     replacements,
     structure,
+    unchanged,
 )
 from leaps_mj.search.search import SearchConfig, result_json, run_search
 from leaps_mj.sim.arena import load_arena
 from leaps_mj.vae.checkpoint import load_vae
+from tests.dsl.strategies import FakeWorld, programs
 
 LAYOUT = load_arena().layout
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SEEKER = parse("IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { MOVE 0.213 }")
 # One guard and one leaf: the sidestep that examples/two_rules.prog adds to the seeker.
 TINY = RefineConfig(
@@ -112,7 +123,7 @@ def test_the_race_runs_each_heat_on_the_survivors_of_the_last():
     pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
     cands = insertions(SEEKER, TINY)[:6]
     with FitnessPool(pairs, fit, workers=1) as pool:
-        kept = _race(cands, pool, ((1, 4), (2, 2)))
+        kept, _ = _race(cands, pool, ((1, 4), (2, 2)))
         # 6 candidates on 1 start, the best 4 on one more: nothing runs twice
         assert pool.evaluations == 6 * 1 + 4 * 1
         first = pool.score(cands, 1)
@@ -247,3 +258,79 @@ def test_chains_part_after_the_first_round_and_the_best_end_wins():
     # the second structure's finalists join the first round's: its head is no worse
     assert heads[0].best >= one.rounds[0].best
     assert two.best.score.fitness == max(x.best for x in two.rounds)
+
+
+# --- copying the episodes an edit cannot change ------------------------------------------------
+
+WIDE = RefineConfig(
+    rounds=1,
+    thresholds={
+        Tok.NEAR_GOAL: (0.3,),
+        Tok.FACING_GOAL: (0.4,),
+        Tok.NEAR_OBSTACLE: (0.15,),
+        Tok.NEAR_BORDER: (0.1,),
+    },
+    turns=(-1.0, 0.5),
+    moves=(0.15,),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(program=programs, mode=st.sampled_from(["once", "cyclic"]), x=st.floats(0.1, 0.8))
+def test_an_edit_its_coverage_calls_unchanged_runs_exactly_as_the_program(program, mode, x):
+    # The fake world has no physics: a program that any run of it tells apart from its edit
+    # would show in the poses. Each edit the coverage clears must give the very same run.
+    def run(p, coverage=False):
+        w = FakeWorld(x=x, y=0.25, limit=30)
+        cfg = InterpreterConfig(mode=mode, coverage=coverage, while_cap=3)
+        return w.poses, run_program(p, w, cfg)
+
+    program = canonical(program)
+    poses, base = run(program, coverage=True)
+    cleared = 0
+    for edited, edit in insertion_edits(program, WIDE) + pruning_edits(program, WIDE):
+        if unchanged(edit, base.coverage):
+            cleared += 1
+            other_poses, other = run(edited, coverage=True)
+            assert other_poses == poses and other.end == base.end, (to_line(edited), edit)
+            if edit[0] != "guard":  # a pruning's coverage is the program's, renumbered
+                mine, theirs = carried(base.coverage, edit, program), other.coverage
+                assert (mine.blocks, mine.ifs, mine.whiles) == (
+                    theirs.blocks,
+                    theirs.ifs,
+                    theirs.whiles,
+                ), (to_line(edited), edit)
+                assert mine.evals >= theirs.evals
+    assert cleared <= len(insertion_edits(program, WIDE)) + len(pruning_edits(program, WIDE))
+
+
+def test_a_guard_is_cleared_where_its_condition_never_held_and_only_there():
+    r = run_program(
+        parse("MOVE 0.1; IF NEAR_GOAL 0.2 { TURN 0.5 } ELSE { MOVE 0.1 }"),
+        FakeWorld(),
+        InterpreterConfig(coverage=True),
+    )
+    cov = r.coverage
+    entries, lo, hi = cov.blocks[()]
+    assert entries == 1 and cov.ifs[((), 1)] == [0, 1]  # the IF ran once, its test failed
+    assert ((1, "then"),) not in cov.blocks and cov.blocks[((1, "orelse"),)][0] == 1
+    far = Cond(Tok.NEAR_GOAL, 0.2, 0)  # the goal is ~0.99 away at the top of the body
+    assert unchanged(("guard", (), far), cov)
+    assert not unchanged(("guard", (), Cond(Tok.NEAR_GOAL, 0.2, 1)), cov)  # NOT held there
+    assert unchanged(("guard", ((1, "then"),), Cond(Tok.NEAR_GOAL, 2.0, 0)), cov)  # never run
+    assert unchanged(("if", ((), 1), "orelse"), cov)  # the THEN branch never ran
+    assert not unchanged(("if", ((), 1), "then"), cov)
+
+
+def test_copied_episodes_score_as_if_run_and_are_not_run():
+    fit = FitnessConfig(per_corner=3, seed=1)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[:2], fit)
+    base = canonical(parse((EXAMPLES / "two_rules.prog").read_text()))
+    made = insertion_edits(base, WIDE) + pruning_edits(base, WIDE)
+    cands = [p for p, _ in made]
+    with FitnessPool(pairs, fit, workers=1) as fresh, FitnessPool(pairs, fit, workers=1) as pool:
+        same = _same(pool, base, [e for _, e in made])
+        before = pool.evaluations
+        assert pool.score(cands, same=same) == fresh.score(cands)
+        copied = sum(int(m.sum()) for _, m in same)
+        assert copied > 0 and pool.evaluations - before == fresh.evaluations - copied

@@ -480,6 +480,7 @@ def _check_sweep_file(out: Path, cfg: SweepConfig) -> None:
 
 
 BACKENDS = ("local", "ray")
+STAGES = ("dataset", "vae", "ppo", "cem")
 
 
 class _RayPool:
@@ -556,6 +557,9 @@ def run_sweep(
     lines = read_results(results_path)
     ok = {r["unit"] for r in lines if r["status"] == "ok"}
     units = plan(cfg)
+    # Stage by stage (every VAE before any meta-controller, ...): a sweep that spans sittings
+    # soon needs no dataset or VAE files again, and the chain's longest units start first.
+    staged = sorted(units, key=lambda u: STAGES.index(u.kind))
     by_id = {u.id: u for u in units}
     failed: dict[str, str] = {}
     running: dict[Future, Unit] = {}
@@ -571,7 +575,7 @@ def run_sweep(
             blocked = {u.id for u in units if any(d in failed for d in u.deps)}
             ready = [
                 u
-                for u in units
+                for u in staged
                 if u.id not in ok
                 and u.id not in failed
                 and u.id not in blocked

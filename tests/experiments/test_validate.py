@@ -183,3 +183,12 @@ def test_a_vae_below_the_floor_trains_on_to_the_cap(tmp_path):
     assert (
         floor["outputs"]["history"][0]["loss/token"] == met["outputs"]["history"][0]["loss/token"]
     )
+
+
+def test_units_run_stage_by_stage(tmp_path):
+    # Every VAE before any meta-controller, every meta-controller before any search: a sweep
+    # that spans sittings needs the dataset (17 MB at full size) and the VAEs only early on.
+    out = tmp_path / "staged"
+    assert main(["validate", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    kinds = [r["kind"] for r in read_results(out / RESULTS)]
+    assert kinds == sorted(kinds, key=["dataset", "vae", "ppo", "cem"].index)

@@ -287,6 +287,8 @@ def test_an_edit_its_coverage_calls_unchanged_runs_exactly_as_the_program(progra
 
     program = canonical(program)
     poses, base = run(program, coverage=True)
+    plain_poses, plain = run(program)  # recording where it went changes nothing of the run
+    assert plain_poses == poses and (plain.end, plain.steps) == (base.end, base.steps)
     cleared = 0
     for edited, edit in insertion_edits(program, WIDE) + pruning_edits(program, WIDE):
         if unchanged(edit, base.coverage):

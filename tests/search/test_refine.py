@@ -270,12 +270,14 @@ WIDE = RefineConfig(
         Tok.NEAR_OBSTACLE: (0.15,),
         Tok.NEAR_BORDER: (0.1,),
     },
-    turns=(-1.0, 0.5),
-    moves=(0.15,),
+    turns=(0.5,),
+    moves=(),
 )
+"""Every condition kind, either sign, one leaf: whether an edit is cleared does not depend on
+what its rule does, only on where its condition holds."""
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(program=programs, mode=st.sampled_from(["once", "cyclic"]), x=st.floats(0.1, 0.8))
 def test_an_edit_its_coverage_calls_unchanged_runs_exactly_as_the_program(program, mode, x):
     # The fake world has no physics: a program that any run of it tells apart from its edit

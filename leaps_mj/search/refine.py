@@ -392,8 +392,8 @@ def _finalists(
         cands, edits = cands + extra, edits + [None] * len(extra)
     if not cands:
         return 0, float("-inf"), []
-    covered = _same(pool, cur.program, [e for e in edits if e is not None])[::-1]
-    same = [covered.pop() if e is not None else None for e in edits]
+    covered = iter(_same(pool, cur.program, [e for e in edits if e is not None]))
+    same = [next(covered) if e is not None else None for e in edits]
     top, same = _race(cands, pool, cfg.race, same)
     full = pool.score(top, same=same)
     ranked = sorted(zip(full, top, strict=True), key=lambda x: -x[0].fitness)

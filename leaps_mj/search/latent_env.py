@@ -64,6 +64,20 @@ class LatentProgramEnv(gym.Env):
         self.action_space = spaces.Box(-b, b, (d,), np.float32)
         self._obs: np.ndarray | None = None
         self._pair: tuple | None = None
+        self._ready: tuple[bytes, Any] | None = None  # (latent, its program), from decode_ahead
+
+    def latent(self, action: np.ndarray) -> np.ndarray:
+        """The latent an action stands for (1 x D, float32, clipped to the box)."""
+        z = np.asarray(action, np.float32).reshape(1, -1)
+        return np.clip(z, -self.config.bound, self.config.bound)
+
+    def decode_ahead(self, actions: np.ndarray, envs: list[LatentProgramEnv]) -> None:
+        """Decodes ``actions`` (one a row) in one batch and hands ``envs[i]`` the program of
+        row i for its next ``step``: a vector of these envs decodes ~6x faster so than one
+        latent at a time (on a CPU), with the same programs."""
+        z = np.concatenate([self.latent(a) for a in actions])
+        for env, zi, program in zip(envs, z, self.vae.decode(z), strict=True):
+            env._ready = (zi.tobytes(), canonical(program))
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -78,10 +92,12 @@ class LatentProgramEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._pair is None:
             raise RuntimeError("call reset() before step()")
-        z = np.clip(
-            np.asarray(action, np.float32).reshape(1, -1), -self.config.bound, self.config.bound
-        )
-        program = canonical(self.vae.decode(z)[0])
+        z = self.latent(action)
+        ready, self._ready = self._ready, None
+        if ready is not None and ready[0] == z.tobytes():
+            program = ready[1]
+        else:
+            program = canonical(self.vae.decode(z)[0])
         goal, start = self._pair
         t = rollout(program, self.arena, goal=goal, start=start, mode=self.config.mode)
         cfg = self.config

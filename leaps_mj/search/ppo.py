@@ -76,11 +76,20 @@ def _make_vec_env(vae, cfg: PPOConfig):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    class BatchDecodeVecEnv(DummyVecEnv):
+        """DummyVecEnv that decodes every env's latent in one batch before stepping them (most
+        of a step's time is the decode; the programs are the same)."""
+
+        def step_async(self, actions: np.ndarray) -> None:
+            super().step_async(actions)
+            envs = [e.unwrapped for e in self.envs]
+            envs[0].decode_ahead(self.actions, envs)
+
     return make_vec_env(
         lambda: LatentProgramEnv(vae, cfg.env),
         n_envs=cfg.n_envs,
         seed=cfg.seed,
-        vec_env_cls=DummyVecEnv,
+        vec_env_cls=BatchDecodeVecEnv,
     )
 
 

@@ -57,6 +57,32 @@ def test_a_step_is_one_program_episode_from_the_start_observed(vae):
     assert r2 == pytest.approx(reward - len(program)) and info2["return"] == step["return"]
 
 
+def test_the_training_vec_env_decodes_in_one_batch_what_each_env_would_alone(vae):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from leaps_mj.search.ppo import _make_vec_env
+
+    cfg = PPOConfig(n_envs=4, seed=3)
+    batched, alone = _make_vec_env(vae, cfg), _make_vec_env(vae, cfg)
+    batched.reset(), alone.reset()
+    rng = np.random.default_rng(1)
+    calls = []
+    decode = vae.decode
+    vae.decode = lambda z, **kw: calls.append(len(z)) or decode(z, **kw)
+    try:
+        for _ in range(3):  # episodes end after one step: the vec envs reset themselves
+            actions = rng.uniform(-4, 4, (4, TINY.latent_dim)).astype(np.float32)  # some clip
+            *_, infos = batched.step(actions)
+            assert calls[-1:] == [4]
+            DummyVecEnv.step_async(alone, actions)  # the plain vec env: each env decodes alone
+            *_, solo = alone.step_wait()
+            assert calls[-4:] == [1, 1, 1, 1]
+            assert [i["program"] for i in infos] == [i["program"] for i in solo]
+            assert [i["return"] for i in infos] == [i["return"] for i in solo]
+    finally:
+        vae.decode = decode
+
+
 def test_tiny_ppo_trains_resumes_loads_and_checks_its_vae(vae, tmp_path):
     cfg = PPOConfig(
         timesteps=32, n_envs=2, n_steps=8, batch_size=8, n_epochs=1, checkpoint_every=16

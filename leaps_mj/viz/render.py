@@ -56,6 +56,46 @@ def frame_poses(traj: Trajectory, frames_per_step: int) -> tuple[np.ndarray, np.
     return np.asarray(poses), np.asarray(steps)
 
 
+TRAIL_TOLERANCE = 1e-4
+"""Arena units (~0.03 px at the default size) a step's path may leave its chord and still be drawn
+as one segment."""
+
+
+def trails(poses: np.ndarray, frames_per_step: int) -> Iterator[np.ndarray]:
+    """The path drawn at each frame of ``frame_poses``: segments (k x 2 x 2), those that move.
+
+    A finished step whose path is straight (every frame's point within ``TRAIL_TOLERANCE`` of
+    the chord from its start to its end) is drawn as that one segment, the step in progress
+    frame by frame: a long run draws a few segments a step, not eight, which is most of a frame's
+    rendering time (each one is a capsule in the scene).
+    """
+    ends = poses[:, :2]
+
+    def moving(points: np.ndarray) -> np.ndarray:
+        seg = np.stack([points[:-1], points[1:]], axis=1)
+        return seg[~np.all(np.isclose(seg[:, 0], seg[:, 1]), axis=1)]
+
+    done = np.empty((0, 2, 2))
+    yield done
+    f = frames_per_step
+    for step in range((len(poses) - 1) // f):
+        points = ends[step * f : (step + 1) * f + 1]
+        for j in range(1, f):  # the step's frames before its last: its path so far
+            yield np.concatenate([done, moving(points[: j + 1])])
+        seg = moving(points)
+        if len(seg) and _off_chord(points, points[0], points[-1]) <= TRAIL_TOLERANCE:
+            seg = points[[0, -1]][None]
+        done = np.concatenate([done, seg])
+        yield done
+
+
+def _off_chord(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Greatest distance of ``points`` from the segment a-b."""
+    ab = b - a
+    t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+    return float(np.max(np.linalg.norm(points - (a + t[:, None] * ab), axis=1)))
+
+
 class _Painter:
     """Holds the renderer and data for one arena; draws one frame per pose."""
 
@@ -72,6 +112,8 @@ class _Painter:
         self.renderer.close()
 
     def frame(self, pose: np.ndarray, goal: tuple[float, float], trail: np.ndarray, caption: str):
+        """Draws the arena at ``pose`` with the path so far: ``trail`` holds its segments (k x 2
+        x 2, start and end points), degenerate ones already left out."""
         d = self.data
         d.qpos[:3] = pose
         d.mocap_pos[self.arena.goal_mocap, :2] = goal
@@ -79,9 +121,9 @@ class _Painter:
         self.renderer.update_scene(d, camera=self.arena.camera)
         scene = self.renderer.scene
         z = 0.05  # above the walls, so the trail is never hidden
-        for a, b in zip(trail[:-1], trail[1:], strict=True):
-            if scene.ngeom >= scene.maxgeom or np.allclose(a[:2], b[:2]):
-                continue
+        for a, b in trail:
+            if scene.ngeom >= scene.maxgeom:
+                break
             g = scene.geoms[scene.ngeom]
             mujoco.mjv_initGeom(
                 g,
@@ -132,8 +174,8 @@ def render_frames(
     try:
         poses, steps = frame_poses(traj, cfg.frames_per_step)
         frame = None
-        for k, (pose, step) in enumerate(zip(poses, steps, strict=True)):
-            frame = painter.frame(pose, traj.goal, poses[: k + 1], _caption(traj, int(step)))
+        for trail, pose, step in zip(trails(poses, cfg.frames_per_step), poses, steps, strict=True):
+            frame = painter.frame(pose, traj.goal, trail, _caption(traj, int(step)))
             yield frame
         for _ in range(cfg.hold_frames if frame is not None else 0):
             yield frame

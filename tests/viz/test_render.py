@@ -11,7 +11,15 @@ import pytest
 from leaps_mj.dsl.parser import parse
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import rollout
-from leaps_mj.viz.render import RenderConfig, expected_frames, frame_poses, write_still, write_video
+from leaps_mj.viz.render import (
+    TRAIL_TOLERANCE,
+    RenderConfig,
+    expected_frames,
+    frame_poses,
+    trails,
+    write_still,
+    write_video,
+)
 
 PROGRAM = parse("TURN 0.4; MOVE 0.3; TURN -0.8; MOVE 0.2")
 
@@ -31,6 +39,33 @@ def test_frames_follow_the_substeps(traj):
     # Mid-MOVE frames lie between the MOVE's ends.
     mid = poses[8 + 4]
     assert traj.poses[1][0] < mid[0] < traj.poses[2][0]
+
+
+def _off_trail(point, trail) -> float:
+    a, b = trail[:, 0], trail[:, 1]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+    return float(np.min(np.linalg.norm(point - (a + t[:, None] * ab), axis=1)))
+
+
+def test_the_trail_follows_the_path_so_far_with_a_segment_a_straight_step():
+    env = ArenaEnv(obs_mode="vector", record_substeps=True)
+    # The last MOVE runs into the wall at x = 1: contact stops it and pushes it off its line.
+    program = parse("MOVE 0.3; TURN 0.5; MOVE 0.3; TURN -1; MOVE 0.35")
+    t = rollout(program, env, start=(0.15, 0.15, 0.0))
+    assert t.poses[-1][0] < 0.99
+    poses, _ = frame_poses(t, 8)
+    drawn = list(trails(poses, 8))
+    assert len(drawn) == len(poses) and len(drawn[0]) == 0
+    for k in range(1, len(poses)):
+        # Every point the agent has passed lies on the trail, and the trail ends where it is.
+        for p in poses[: k + 1, :2]:
+            assert _off_trail(p, drawn[k]) <= TRAIL_TOLERANCE
+        assert np.allclose(drawn[k][-1, 1], poses[k, :2])
+    # A straight step is one segment once it is done, a turn adds none, a bent one keeps its own.
+    assert [len(drawn[8 * i]) for i in range(5)] == [0, 1, 1, 2, 2]
+    assert len(drawn[4]) == 4 and len(drawn[12]) == 1
+    assert len(drawn[40]) > 3
 
 
 def test_mp4_has_the_expected_frames_and_they_move(traj, tmp_path):

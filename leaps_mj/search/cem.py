@@ -225,11 +225,11 @@ def polish(
     Returns the better of the input and the best tuned program (the input when nothing beat it),
     with scores on those ``n`` starts.
     """
-    import cma
-
     x0 = parameter_units(found.program)
     if x0.size == 0 or cfg.polish_evals == 0:
         return found
+    import cma  # ~2.5 s to import (it pulls in scipy.stats): only when the polish runs
+
     budget = cfg.polish_evals
     start_evals = pool.evaluations
     opts = {

@@ -1036,6 +1036,12 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
         "--heldout-per-corner", type=_int_in(1, 100_000), default=250, help="(default 250)"
     )
     p.add_argument("--iterations", type=_int_in(1, 100_000), default=None, help="CEM iterations")
+    p.add_argument(
+        "--population", type=_int_in(2, 100_000), default=None, help="CEM population (default 64)"
+    )
+    p.add_argument(
+        "--train-per-corner", type=_int_in(1, 100_000), default=None, help="training starts (64)"
+    )
     p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
     p.add_argument(
         "--train", action="store_true", help="first train a small VAE and meta-controller"
@@ -1076,6 +1082,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         cfg = replace(cfg, all_budget=args.all_budget)
     if args.iterations is not None:
         cfg = replace(cfg, cem=replace(cfg.cem, iterations=args.iterations))
+    try:
+        if args.population is not None:
+            cfg = replace(cfg, cem=replace(cfg.cem, population=args.population))
+        if args.train_per_corner is not None:
+            cfg = replace(cfg, fitness=replace(cfg.fitness, per_corner=args.train_per_corner))
+    except ValueError as e:
+        raise UsageError(f"leaps-mj demo: {e}") from e
     progress = not args.no_progress
     if args.train:
         print(f"== training a small VAE and meta-controller in {out / 'train'}", flush=True)

@@ -17,6 +17,7 @@ SEARCHES = ["corner_0_0", "corner_0_1", "corner_1_0", "corner_1_1", "all_corners
 def test_demo_on_a_tiny_budget(tmp_path, capsys):
     out = tmp_path / "demo"
     tiny = ["--corner-budget", "100", "--all-budget", "200", "--iterations", "1"]
+    tiny += ["--population", "8", "--train-per-corner", "8"]
     argv = ["demo", "--out", str(out), *tiny, "--heldout-per-corner", "3", "--no-progress"]
     assert main(argv) == 0
     printed = capsys.readouterr().out

@@ -29,8 +29,10 @@ def ok_units(out: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
+    # One worker, so the results file's order is the stage order (checked below); the tests that
+    # kill, fail and resume run with two.
     out = tmp_path_factory.mktemp("sweep") / "quick"
-    assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    assert main(["validate", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
     return out
 
 
@@ -185,10 +187,8 @@ def test_a_vae_below_the_floor_trains_on_to_the_cap(tmp_path):
     )
 
 
-def test_units_run_stage_by_stage(tmp_path):
+def test_units_run_stage_by_stage(sweep):
     # Every VAE before any meta-controller, every meta-controller before any search: a sweep
     # that spans sittings needs the dataset (17 MB at full size) and the VAEs only early on.
-    out = tmp_path / "staged"
-    assert main(["validate", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
-    kinds = [r["kind"] for r in read_results(out / RESULTS)]
+    kinds = [r["kind"] for r in read_results(sweep / RESULTS)]
     assert kinds == sorted(kinds, key=["dataset", "vae", "ppo", "cem"].index)

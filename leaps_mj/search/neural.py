@@ -44,6 +44,7 @@ def train_neural(cfg: NeuralConfig, progress: bool = False):
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from leaps_mj.sim.env import ArenaEnv
@@ -92,6 +93,8 @@ def train_neural(cfg: NeuralConfig, progress: bool = False):
         device="cpu",
         verbose=0,
     )
+    # A logger with no outputs: SB3's default one makes an empty /tmp/SB3-<date> folder per run.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     t0 = time.perf_counter()
     model.learn(cfg.env_steps, callback=Curve(), progress_bar=progress)
     return model, time.perf_counter() - t0, curve

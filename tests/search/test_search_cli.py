@@ -145,7 +145,12 @@ def test_each_baseline_runs_on_a_tiny_budget_and_is_judged_alike(tmp_path, capsy
     assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]
 
 
-def test_neural_baseline_trains_saves_and_is_judged_on_the_same_starts(tmp_path):
+def test_neural_baseline_trains_saves_and_is_judged_on_the_same_starts(tmp_path, monkeypatch):
+    import tempfile
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where SB3's default logger writes
     out = tmp_path / "nn"
     args = [
         "baseline",
@@ -163,6 +168,7 @@ def test_neural_baseline_trains_saves_and_is_judged_on_the_same_starts(tmp_path)
     assert main(args) == 0
     doc = json.loads((out / "result.json").read_text())
     assert doc["env_steps"] == 512 and (out / "policy.zip").is_file()
+    assert not list(scratch.glob("SB3-*"))  # no empty log folder left in the temp folder
     assert doc["heldout"]["overall"]["episodes"] == 20
     again = tmp_path / "again"
     assert (

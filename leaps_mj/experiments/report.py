@@ -16,7 +16,7 @@ from leaps_mj.sim.variants import BASE
 
 COLUMNS = (
     ("vae", "VAE"),
-    ("epochs", "epochs"),
+    ("tries", "tries"),
     ("token_loss", "token loss"),
     ("param_mse", "param MSE"),
     ("token_acc", "token acc"),
@@ -42,8 +42,9 @@ REFERENCE_NOTE = (
 @dataclass
 class VaeRow:
     vae: str
-    epochs: int
-    """Epochs the VAE trained: the sweep's ``vae_epochs``, more where it trained on to the floor."""
+    tries: int
+    """Trainings of the VAE: 1, more where one fell below the sweep's floor and a fresh seed was
+    tried (the row is the best try's)."""
     token_loss: float
     param_mse: float
     token_acc: float
@@ -77,7 +78,7 @@ def rows(lines: list[dict]) -> list[VaeRow]:
         out.append(
             VaeRow(
                 vae=unit,
-                epochs=r["outputs"].get("epochs", len(r["outputs"]["history"])),
+                tries=len(r["outputs"].get("tries", [None])),
                 token_loss=last["loss/token"],
                 param_mse=last["loss/param"],
                 token_acc=r["outputs"]["test"]["token_acc"],

@@ -60,10 +60,11 @@ class SweepConfig:
     accuracy targets)."""
     vae_min_program_acc: float = 0.95
     """The VAE floor: a VAE whose whole-program accuracy on the validation split is below it
-    after ``vae_epochs`` trains on, ``vae_extra_epochs`` at a time (the schedule stretches),
-    up to ``vae_max_epochs``. The test split, which decides nothing, gives the reported figures."""
-    vae_extra_epochs: int = 5
-    vae_max_epochs: int = 20
+    after ``vae_epochs`` is trained again from a fresh seed, up to ``vae_retries`` times, and the
+    try best on the validation split is kept. (A seed that stalls does not recover with more
+    epochs: one went 92.1% -> 92.4% from 10 to 15.) The test split, which decides nothing, gives
+    the reported figures."""
+    vae_retries: int = 2
     latent_dim: int = 64
     hidden_dim: int = 128
     ppo_timesteps: int = 20_000
@@ -83,19 +84,15 @@ class SweepConfig:
             "cems",
             "programs",
             "vae_epochs",
-            "vae_extra_epochs",
             "ppo_timesteps",
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        for name in ("seed", "vae_retries"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.goal not in ("random", "all"):
             raise ValueError(f"goal must be 'random' or 'all', got {self.goal!r}")
-        if self.vae_max_epochs < self.vae_epochs:
-            raise ValueError(
-                f"vae_max_epochs ({self.vae_max_epochs}) must be >= vae_epochs ({self.vae_epochs})"
-            )
 
 
 PRESETS: dict[str, SweepConfig] = {
@@ -109,7 +106,7 @@ PRESETS: dict[str, SweepConfig] = {
         vae_epochs=1,
         vae_warmup_steps=200,
         vae_min_program_acc=0.0,
-        vae_max_epochs=1,
+        vae_retries=0,
         latent_dim=8,
         hidden_dim=32,
         ppo_timesteps=64,
@@ -155,11 +152,10 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                 "vae",
                 {
                     "seed": seed(i, 0xFAE),
+                    "retry_seeds": [seed(i, 0xFAE, k) for k in range(1, cfg.vae_retries + 1)],
                     "epochs": cfg.vae_epochs,
                     "warmup_steps": cfg.vae_warmup_steps,
                     "min_program_acc": cfg.vae_min_program_acc,
-                    "extra_epochs": cfg.vae_extra_epochs,
-                    "max_epochs": cfg.vae_max_epochs,
                     "latent_dim": cfg.latent_dim,
                     "hidden_dim": cfg.hidden_dim,
                     "max_tokens": cfg.max_tokens,
@@ -260,33 +256,37 @@ def _vae(c: dict, tmp: Path) -> dict:
     model = VAEConfig(
         latent_dim=c["latent_dim"], hidden_dim=c["hidden_dim"], max_tokens=c["max_tokens"]
     )
-    epochs = c["epochs"]
-    while True:
+    tries, best = [], None
+    for k, seed in enumerate([c["seed"], *c.get("retry_seeds", [])]):
+        run = tmp / f"run{k}"
         result = train(
             data,
-            tmp / "run",
+            run,
             model,
             TrainConfig(
-                epochs=epochs, seed=c["seed"], warmup_steps=c["warmup_steps"], num_threads=1
+                epochs=c["epochs"], seed=seed, warmup_steps=c["warmup_steps"], num_threads=1
             ),
-            resume=True,
             progress=False,
         )
-        seconds = result.seconds  # on resume, the whole run so far
         val_acc = result.metrics["val/program_acc"]
-        if val_acc >= c.get("min_program_acc", 0.0) or epochs >= c.get("max_epochs", epochs):
+        tries.append({"seed": seed, "val_program_acc": val_acc, "seconds": result.seconds})
+        if best is None or val_acc > tries[best]["val_program_acc"]:
+            best = k
+        if val_acc >= c.get("min_program_acc", 0.0):
             break
-        epochs = min(epochs + c["extra_epochs"], c["max_epochs"])
-    export_weights(tmp / "run" / "checkpoint.pt", tmp / "vae.pt")
+    run = tmp / f"run{best}"
+    export_weights(run / "checkpoint.pt", tmp / "vae.pt")
     vae = load_vae(tmp / "vae.pt")
     test = evaluate(vae, read_split(data, "test"), rng=np.random.default_rng(c["seed"]))
-    history = [json.loads(x) for x in (tmp / "run" / "metrics.jsonl").read_text().splitlines()]
+    history = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     return {
         "outputs": {
             "history": history,
             "test": test.to_dict(),
-            "seconds": seconds,
-            "epochs": epochs,
+            "seconds": sum(t["seconds"] for t in tries),
+            "epochs": c["epochs"],
+            "seed": tries[best]["seed"],
+            "tries": tries,
         },
         "files": {"vae.pt": (tmp / "vae.pt").read_bytes()},
     }

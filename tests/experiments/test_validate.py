@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -67,9 +68,9 @@ def test_table_numbers_equal_those_recomputed_from_the_results(sweep, capsys):
             np.mean([c["heldout"]["success_rate"] for c in cems])
         )
         assert r.token_loss == by[r.vae]["outputs"]["history"][-1]["loss/token"]
-        assert r.epochs == by[r.vae]["outputs"]["epochs"] == 1
+        assert r.tries == len(by[r.vae]["outputs"]["tries"]) == 1
     csv = (sweep / "table.csv").read_text().splitlines()
-    assert csv[0].startswith("vae,epochs,token_loss") and len(csv) == 3
+    assert csv[0].startswith("vae,tries,token_loss") and len(csv) == 3
     # `leaps-mj report` rebuilds the same table from the results file alone.
     before = (sweep / "table.md").read_text()
     (sweep / "table.md").unlink()
@@ -169,22 +170,27 @@ def test_a_damaged_line_before_the_last_is_named_not_cut(sweep, tmp_path, capsys
     assert (out / RESULTS).read_bytes() == before  # nothing lost
 
 
-def test_a_vae_below_the_floor_trains_on_to_the_cap(tmp_path):
+def test_a_vae_below_the_floor_is_retrained_from_fresh_seeds_and_the_best_kept(tmp_path):
     from leaps_mj.experiments.validate import run_unit
 
     quick = PRESETS["quick"]
-    units = {u.id: u for u in plan(quick)}
+    units = {u.id: u for u in plan(PRESETS["quick"])}
+    full = {u.id: u for u in plan(replace(quick, vae_retries=2))}
     data = run_unit("dataset", units["dataset"].config, {})
     inputs = {f"dataset/{name}": blob for name, blob in data["files"].items()}
-    config = {**units["vae0"].config, "extra_epochs": 1, "max_epochs": 3}
+    config = full["vae0"].config
+    assert len(set([config["seed"], *config["retry_seeds"]])) == 3
     floor = run_unit("vae", {**config, "min_program_acc": 1.01}, inputs)  # a floor none meets
-    assert floor["outputs"]["epochs"] == 3 and len(floor["outputs"]["history"]) == 3
+    tries = floor["outputs"]["tries"]
+    assert [t["seed"] for t in tries] == [config["seed"], *config["retry_seeds"]]
+    best = max(tries, key=lambda t: t["val_program_acc"])
+    assert floor["outputs"]["seed"] == best["seed"]
+    assert floor["outputs"]["history"][-1]["val/program_acc"] == best["val_program_acc"]
+    assert floor["outputs"]["seconds"] == pytest.approx(sum(t["seconds"] for t in tries))
     met = run_unit("vae", {**config, "min_program_acc": 0.0}, inputs)
-    assert met["outputs"]["epochs"] == 1 and len(met["outputs"]["history"]) == 1
-    # The first epoch is the same run either way: training on stretches the schedule after it.
-    assert (
-        floor["outputs"]["history"][0]["loss/token"] == met["outputs"]["history"][0]["loss/token"]
-    )
+    assert [t["seed"] for t in met["outputs"]["tries"]] == [config["seed"]]
+    # The first try is the same training either way.
+    assert met["outputs"]["tries"][0]["val_program_acc"] == tries[0]["val_program_acc"]
 
 
 def test_units_run_stage_by_stage(sweep):

@@ -152,6 +152,7 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                 "vae",
                 {
                     "seed": seed(i, 0xFAE),
+                    # k from 1: SeedSequence pads with zeros, so (i, 0xFAE, 0) is (i, 0xFAE)
                     "retry_seeds": [seed(i, 0xFAE, k) for k in range(1, cfg.vae_retries + 1)],
                     "epochs": cfg.vae_epochs,
                     "warmup_steps": cfg.vae_warmup_steps,
@@ -277,7 +278,7 @@ def _vae(c: dict, tmp: Path) -> dict:
     run = tmp / f"run{best}"
     export_weights(run / "checkpoint.pt", tmp / "vae.pt")
     vae = load_vae(tmp / "vae.pt")
-    test = evaluate(vae, read_split(data, "test"), rng=np.random.default_rng(c["seed"]))
+    test = evaluate(vae, read_split(data, "test"), rng=np.random.default_rng(tries[best]["seed"]))
     history = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     return {
         "outputs": {

@@ -73,8 +73,12 @@ class LatentProgramEnv(gym.Env):
 
     def decode_ahead(self, actions: np.ndarray, envs: list[LatentProgramEnv]) -> None:
         """Decodes ``actions`` (one a row) in one batch and hands ``envs[i]`` the program of
-        row i for its next ``step``: a vector of these envs decodes ~6x faster so than one
-        latent at a time (on a CPU), with the same programs."""
+        row i for its next ``step`` (which decodes afresh if its action is another): a vector
+        of these envs decodes ~6x faster so than one latent at a time on a CPU. The programs are
+        those of one-at-a-time decoding up to float rounding (batched matrix products may round
+        differently: a near-tie between tokens could then go the other way)."""
+        if any(e.vae is not self.vae or e.config.bound != self.config.bound for e in envs):
+            raise ValueError("decode_ahead: the envs must share this env's VAE and bound")
         z = np.concatenate([self.latent(a) for a in actions])
         for env, zi, program in zip(envs, z, self.vae.decode(z), strict=True):
             env._ready = (zi.tobytes(), canonical(program))

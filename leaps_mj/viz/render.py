@@ -83,8 +83,9 @@ def trails(poses: np.ndarray, frames_per_step: int) -> Iterator[np.ndarray]:
         for j in range(1, f):  # the step's frames before its last: its path so far
             yield np.concatenate([done, moving(points[: j + 1])])
         seg = moving(points)
-        if len(seg) and _off_chord(points, points[0], points[-1]) <= TRAIL_TOLERANCE:
-            seg = points[[0, -1]][None]
+        chord = moving(points[[0, -1]])  # empty when the step ends where it began
+        if len(chord) and _off_chord(points, points[0], points[-1]) <= TRAIL_TOLERANCE:
+            seg = chord
         done = np.concatenate([done, seg])
         yield done
 

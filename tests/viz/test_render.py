@@ -118,3 +118,10 @@ def test_rendering_does_not_touch_the_env(tmp_path):
     twin_again = rollout(PROGRAM, twin, start=(0.3, 0.7, 0.0), goal=(1.0, 0.0))
     np.testing.assert_array_equal(t.poses, t2.poses)
     np.testing.assert_array_equal(again.poses, twin_again.poses)
+
+
+def test_a_step_that_ends_where_it_began_draws_no_empty_segment():
+    # Out and back along a line within the trail's tolerance: its own small segments stay.
+    poses = np.array([[0.5, 0.5, 0.0], [0.50005, 0.5, 0.0], [0.5, 0.5, 0.0]])
+    *_, last = trails(poses, 2)
+    assert len(last) == 2 and all(not np.allclose(a, b) for a, b in last)

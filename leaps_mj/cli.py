@@ -1082,13 +1082,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         cfg = replace(cfg, all_budget=args.all_budget)
     if args.iterations is not None:
         cfg = replace(cfg, cem=replace(cfg.cem, iterations=args.iterations))
-    try:
-        if args.population is not None:
-            cfg = replace(cfg, cem=replace(cfg.cem, population=args.population))
-        if args.train_per_corner is not None:
-            cfg = replace(cfg, fitness=replace(cfg.fitness, per_corner=args.train_per_corner))
-    except ValueError as e:
-        raise UsageError(f"leaps-mj demo: {e}") from e
+    if args.population is not None:  # the option's range is the config's own
+        cfg = replace(cfg, cem=replace(cfg.cem, population=args.population))
+    if args.train_per_corner is not None:
+        cfg = replace(cfg, fitness=replace(cfg.fitness, per_corner=args.train_per_corner))
     progress = not args.no_progress
     if args.train:
         print(f"== training a small VAE and meta-controller in {out / 'train'}", flush=True)

@@ -64,24 +64,12 @@ class LatentProgramEnv(gym.Env):
         self.action_space = spaces.Box(-b, b, (d,), np.float32)
         self._obs: np.ndarray | None = None
         self._pair: tuple | None = None
-        self._ready: tuple[bytes, Any] | None = None  # (latent, its program), from decode_ahead
+        self._ready: tuple[bytes, Any] | None = None  # (latent, its program): decode_ahead's
 
     def latent(self, action: np.ndarray) -> np.ndarray:
         """The latent an action stands for (1 x D, float32, clipped to the box)."""
         z = np.asarray(action, np.float32).reshape(1, -1)
         return np.clip(z, -self.config.bound, self.config.bound)
-
-    def decode_ahead(self, actions: np.ndarray, envs: list[LatentProgramEnv]) -> None:
-        """Decodes ``actions`` (one a row) in one batch and hands ``envs[i]`` the program of
-        row i for its next ``step`` (which decodes afresh if its action is another): a vector
-        of these envs decodes ~6x faster so than one latent at a time on a CPU. The programs are
-        those of one-at-a-time decoding up to float rounding (batched matrix products may round
-        differently: a near-tie between tokens could then go the other way)."""
-        if any(e.vae is not self.vae or e.config.bound != self.config.bound for e in envs):
-            raise ValueError("decode_ahead: the envs must share this env's VAE and bound")
-        z = np.concatenate([self.latent(a) for a in actions])
-        for env, zi, program in zip(envs, z, self.vae.decode(z), strict=True):
-            env._ready = (zi.tobytes(), canonical(program))
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -125,3 +113,17 @@ class LatentProgramEnv(gym.Env):
         }
         self._pair = None
         return self._obs.copy(), float(shaped), True, False, info
+
+
+def decode_ahead(envs: list[LatentProgramEnv], actions: np.ndarray) -> None:
+    """Decodes ``actions`` (one a row) in one batch and hands ``envs[i]`` the program of row i
+    for its next ``step`` (which decodes afresh if its action is another): a vector of these envs
+    decodes ~6x faster so than one latent at a time on a CPU. The programs are those of
+    one-at-a-time decoding up to float rounding (batched matrix products may round differently:
+    a near-tie between tokens could then go the other way)."""
+    first = envs[0]
+    if any(e.vae is not first.vae or e.config.bound != first.config.bound for e in envs):
+        raise ValueError("decode_ahead: the envs must share one VAE and bound")
+    z = np.concatenate([e.latent(a) for e, a in zip(envs, actions, strict=True)])
+    for env, zi, program in zip(envs, z, first.vae.decode(z), strict=True):
+        env._ready = (zi.tobytes(), canonical(program))

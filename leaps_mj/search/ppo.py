@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from leaps_mj.atomic import write_text
-from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
+from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv, decode_ahead
 
 CARD_SCHEMA = 1
 CHECKPOINT = "checkpoint.zip"  # SB3's own format, in the run directory
@@ -78,12 +78,11 @@ def _make_vec_env(vae, cfg: PPOConfig):
 
     class BatchDecodeVecEnv(DummyVecEnv):
         """DummyVecEnv that decodes every env's latent in one batch before stepping them (most
-        of a step's time is the decode; the programs are the same)."""
+        of a step's time is the decode; the programs are the same up to float rounding)."""
 
         def step_async(self, actions: np.ndarray) -> None:
             super().step_async(actions)
-            envs = [e.unwrapped for e in self.envs]
-            envs[0].decode_ahead(self.actions, envs)
+            decode_ahead([e.unwrapped for e in self.envs], self.actions)
 
     return make_vec_env(
         lambda: LatentProgramEnv(vae, cfg.env),

@@ -80,9 +80,11 @@ def trails(poses: np.ndarray, frames_per_step: int) -> Iterator[np.ndarray]:
     f = frames_per_step
     for step in range((len(poses) - 1) // f):
         points = ends[step * f : (step + 1) * f + 1]
-        for j in range(1, f):  # the step's frames before its last: its path so far
-            yield np.concatenate([done, moving(points[: j + 1])])
         seg = moving(points)
+        # Frame j of the step (before its last) draws the step's moving segments among its first j.
+        ran = np.cumsum(~np.all(np.isclose(points[:-1], points[1:]), axis=1))
+        for j in range(1, f):
+            yield np.concatenate([done, seg[: ran[j - 1]]])
         chord = moving(points[[0, -1]])  # empty when the step ends where it began
         if len(chord) and _off_chord(points, points[0], points[-1]) <= TRAIL_TOLERANCE:
             seg = chord

@@ -710,6 +710,14 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
         default=250,
         help="held-out starts (250)",
     )
+    p.add_argument(
+        "--physics",
+        choices=("kinematic", "mujoco"),
+        default="kinematic",
+        help="how candidates run: the arena's substep rules in closed form (kinematic, ~6x "
+        "faster, the default) or MuJoCo; the best program and the held-out judgement always "
+        "run on MuJoCo",
+    )
     p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
     p.add_argument("--no-video", action="store_true", help="skip best.mp4 and best.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -864,7 +872,10 @@ def _search_config(args: argparse.Namespace, method: str):
     try:
         cem_cfg = CEMConfig(**{k: v for k, v in cem_over.items() if v is not None})
         fit = FitnessConfig(
-            mode=args.mode, seed=args.seed, train_on=getattr(args, "train_on", "corners")
+            mode=args.mode,
+            seed=args.seed,
+            train_on=getattr(args, "train_on", "corners"),
+            physics=args.physics,
         )
         if args.train_per_corner is not None:
             fit = replace(fit, per_corner=args.train_per_corner)
@@ -972,6 +983,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
         ("--restarts", args.restarts),
         ("--polish-evals", args.polish_evals),
         ("--train-per-corner", args.train_per_corner),
+        ("--physics", args.physics if args.physics != "kinematic" else None),
     ):
         if value is not None:
             who += f" {flag} {value}"
@@ -990,9 +1002,15 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     fit = best["fitness"]
     refined = result.refined is not None and result.final is result.refined.best
     n_fit = result.refined.starts if refined else len(result.pairs)
+    check = doc["best_mujoco_fitness"]
     print(
         f"training starts ({n_fit}): fitness {fit['fitness']:.2f}, return "
         f"{fit['mean_return']:.2f}, success {100 * fit['success_rate']:.1f}%"
+        + (
+            f" ({cfg.fitness.physics} physics; MuJoCo's: fitness {check['fitness']:.2f})"
+            if check is not None
+            else ""
+        )
     )
     if result.refined is not None:
         r = result.refined

@@ -72,6 +72,9 @@ class SweepConfig:
     cem_budget: int = 50_000
     """Program episodes per search (the search's default)."""
     cem_iterations: int = 40
+    cem_physics: str = "kinematic"
+    """How a search's candidates run (``FitnessConfig.physics``; the search's default). The
+    held-out judgement always runs on MuJoCo."""
     train_per_corner: int = 64
     heldout_per_corner: int = 250
     goal: str = "random"
@@ -93,6 +96,8 @@ class SweepConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.goal not in ("random", "all"):
             raise ValueError(f"goal must be 'random' or 'all', got {self.goal!r}")
+        if self.cem_physics not in ("kinematic", "mujoco"):
+            raise ValueError(f"cem_physics must be kinematic or mujoco, got {self.cem_physics!r}")
 
 
 PRESETS: dict[str, SweepConfig] = {
@@ -190,6 +195,7 @@ def plan(cfg: SweepConfig) -> list[Unit]:
                             "goals": [list(g) for g in goals],
                             "budget": cfg.cem_budget,
                             "iterations": cfg.cem_iterations,
+                            "physics": cfg.cem_physics,
                             "train_per_corner": cfg.train_per_corner,
                             "heldout_per_corner": cfg.heldout_per_corner,
                         },
@@ -364,7 +370,9 @@ def _cem(c: dict, tmp: Path) -> dict:
         goals=goals,
         seed=c["seed"],
         cem=CEMConfig(iterations=c["iterations"]),
-        fitness=FitnessConfig(seed=c["seed"], per_corner=c["train_per_corner"]),
+        fitness=FitnessConfig(
+            seed=c["seed"], per_corner=c["train_per_corner"], physics=c["physics"]
+        ),
         budget=c["budget"],
         heldout_per_corner=0,  # judged below on the sweep's common held-out starts
         workers=1,

@@ -30,6 +30,8 @@ zero: numpy's SeedSequence reads [s, 1, 0] as [s, 1], which would repeat a yards
 
 Pair = tuple[tuple[float, float], tuple[float, float, float]]
 
+PHYSICS = ("kinematic", "mujoco")
+
 
 @dataclass(frozen=True)
 class FitnessConfig:
@@ -53,6 +55,10 @@ class FitnessConfig:
     """``once`` (the reference) or ``cyclic`` program semantics."""
     seed: int = 0
     """Seeds the training starts."""
+    physics: str = "kinematic"
+    """``kinematic``: candidates run by the arena's substep rules in closed form
+    (:mod:`leaps_mj.sim.kinematic`, ~6x faster; episodes agree with MuJoCo's to ~1e-6 in
+    return); ``mujoco``: by MuJoCo itself. The best program is scored by MuJoCo either way."""
     train_on: str = "corners"
     """Where training episodes come from: ``corners`` (the arena's goal corners), ``goals``
     (goal points anywhere in the free space) or ``layouts`` (every generalisation case in turn:
@@ -70,6 +76,8 @@ class FitnessConfig:
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {PHYSICS}, got {self.physics!r}")
         if self.train_on not in TRAIN_ON:
             raise ValueError(f"train_on must be one of {TRAIN_ON}, got {self.train_on!r}")
 
@@ -186,7 +194,9 @@ def canonical(program: Program) -> Program:
 _WORKER: dict = {}
 
 
-def _init_worker(pairs: list[Pair], mode: str, arenas: list | None = None) -> None:
+def _init_worker(
+    pairs: list[Pair], mode: str, arenas: list | None = None, physics: str = "mujoco"
+) -> None:
     # One thread per worker: the pool has one process per core.
     os.environ["OMP_NUM_THREADS"] = "1"
     try:
@@ -199,27 +209,46 @@ def _init_worker(pairs: list[Pair], mode: str, arenas: list | None = None) -> No
 
     arenas = arenas or [None] * len(pairs)
     envs = {v: ArenaEnv(obs_mode="vector", arena=v.arena() if v else None) for v in set(arenas)}
-    _WORKER.update(envs=[envs[v] for v in arenas], pairs=pairs, mode=mode)
+    worlds = None
+    if physics == "kinematic":
+        from leaps_mj.sim.kinematic import KinematicWorld
+
+        made = {v: KinematicWorld(e) for v, e in envs.items()}
+        worlds = [made[v] for v in arenas]
+    _WORKER.update(envs=[envs[v] for v in arenas], pairs=pairs, mode=mode, worlds=worlds)
 
 
-def _init_pool_worker(pairs: list[Pair], mode: str, arenas: list | None = None) -> None:
+def _init_pool_worker(
+    pairs: list[Pair], mode: str, arenas: list | None = None, physics: str = "mujoco"
+) -> None:
     import signal
 
     # Ctrl-C reaches the whole process group: the parent alone answers it (exit 130, one line).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _init_worker(pairs, mode, arenas)
+    _init_worker(pairs, mode, arenas, physics)
 
 
 def _run(job: tuple[Program, Sequence[int], bool]) -> tuple[np.ndarray, np.ndarray, int, list]:
     """Returns and successes of a program on the worker's training starts of those indices, the
     primitives it ran, and (when asked) each episode's interpreter ``Coverage``."""
-    from leaps_mj.dsl.interpreter import InterpreterConfig
+    from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
     from leaps_mj.sim.rollout import rollout
 
     program, idx, cover = job
-    envs, pairs, mode = _WORKER["envs"], _WORKER["pairs"], _WORKER["mode"]
-    interpreter = InterpreterConfig(coverage=True) if cover else None
+    envs, pairs, mode, worlds = (_WORKER[k] for k in ("envs", "pairs", "mode", "worlds"))
     rets, wins, steps, covs = np.empty(len(idx)), np.empty(len(idx), bool), 0, []
+    if worlds is not None:
+        cfg = InterpreterConfig(mode=mode, coverage=cover)
+        for k, i in enumerate(idx):
+            world = worlds[i]
+            world.reset(*pairs[i])
+            result = run_program(program, world, cfg)
+            rets[k], wins[k] = world.ret, world.success
+            steps += world.steps
+            if cover:
+                covs.append(result.coverage)
+        return rets, wins, steps, covs
+    interpreter = InterpreterConfig(coverage=True) if cover else None
     for k, i in enumerate(idx):
         goal, start = pairs[i]
         t = rollout(program, envs[i], goal=goal, start=start, mode=mode, interpreter=interpreter)
@@ -267,10 +296,10 @@ class FitnessPool:
                 self.workers,
                 mp_context=get_context(method),
                 initializer=_init_pool_worker,
-                initargs=(self.pairs, cfg.mode, self.arenas),
+                initargs=(self.pairs, cfg.mode, self.arenas, cfg.physics),
             )
         else:
-            _init_worker(self.pairs, cfg.mode, self.arenas)
+            _init_worker(self.pairs, cfg.mode, self.arenas, cfg.physics)
 
     @property
     def distinct(self) -> int:

@@ -121,6 +121,9 @@ class SearchResult:
     """The refinement stage, when it ran."""
     polished: bool = False
     """Whether the polish changed CEM's best."""
+    mujoco_score: ProgramScore | None = None
+    """The final program's score on the starts its fitness was measured on, by MuJoCo: set
+    when the search scored candidates with ``fitness.physics`` kinematic."""
 
     @property
     def program(self) -> Program:
@@ -231,6 +234,10 @@ def run_search(
         evaluations = sum(p.evaluations for p in pools)
         distinct = sum(p.distinct for p in pools)
         primitives = sum(p.primitives for p in pools)
+        mujoco_score = None
+        if cfg.fitness.physics != "mujoco":
+            scored_on = rpool if refined is not None and final is refined.best else pool
+            mujoco_score = mujoco_check(final.program, scored_on)
     out = SearchResult(
         config=cfg,
         init=init_name,
@@ -245,6 +252,7 @@ def run_search(
         sources=sources or {},
         refined=refined,
         polished=polished,
+        mujoco_score=mujoco_score,
     )
     if cfg.heldout_per_corner > 0:
         hc = cfg.heldout_config()
@@ -254,6 +262,14 @@ def run_search(
         else:
             out.heldout_before_polish = out.heldout
     return out
+
+
+def mujoco_check(program: Program, pool: FitnessPool) -> ProgramScore:
+    """``program``'s score on ``pool``'s training starts with MuJoCo as the physics (in this
+    process: one program)."""
+    cfg = replace(pool.cfg, physics="mujoco")
+    with FitnessPool(pool.pairs, cfg, workers=1, arenas=pool.arenas) as check:
+        return check.score([program])[0]
 
 
 def program_json(program: Program, score: ProgramScore, z: np.ndarray | None) -> dict[str, Any]:
@@ -285,6 +301,7 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
         "best": program_json(
             r.final.program, r.final.score, r.cem.best.z if r.final is r.cem.best else None
         ),
+        "best_mujoco_fitness": None if r.mujoco_score is None else asdict(r.mujoco_score),
         "cem_best": program_json(r.cem.best.program, r.cem.best.score, r.cem.best.z),
         "polished": r.polished,
         "refine": _refine_json(r.refined),

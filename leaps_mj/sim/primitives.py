@@ -9,7 +9,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from leaps_mj.sim.arena import Arena
+from leaps_mj.sim.arena import Arena, Layout
 
 _mj_step = mujoco.mj_step  # module-level so the benchmark can record the calls
 
@@ -168,36 +168,74 @@ def execute_primitive(
         qvel[1] = 0.0
 
     x1, y1, yaw1 = qpos.tolist()
-    gx, gy = goal
-    dist0 = math.hypot(gx - x0, gy - y0)
-    dist1 = math.hypot(gx - x1, gy - y1)
-    moved = math.hypot(x1 - x0, y1 - y0)
-    success = not crashed and arena.layout.in_goal(x1, y1, goal)
-    r_potential = reward.potential_scale * (dist0 - dist1)
-    r_goal = reward.goal_bonus if success else 0.0
-    r_crash = reward.crash_penalty if crashed else 0.0
-    r_bounce = reward.bounce_penalty if bounced else 0.0
-    r_idle = reward.idle_penalty if moved < reward.idle_distance else 0.0
     substeps = None
     if trace is not None:
         for row in trace:
             row[2] = math.remainder(row[2], math.tau)
         substeps = np.array(trace, dtype=np.float64).reshape(-1, 3)
+    return score_primitive(
+        arena.layout, x0, y0, x1, y1, yaw1, goal, crashed, bounced, n, reward, substeps
+    )
+
+
+def reward_terms(
+    layout: Layout,
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    goal: tuple[float, float],
+    crashed: bool,
+    bounced: bool,
+    reward: RewardConfig = REWARD,
+) -> tuple[float, float, float, float, float, bool, float, float]:
+    """The reward of a primitive that went from (x0, y0) to (x1, y1): the five parts in
+    ``REWARD_PARTS`` order, then success, the distance to the goal and the displacement (the
+    one reward formula; :func:`score_primitive` names the parts)."""
+    gx, gy = goal
+    dist1 = math.hypot(gx - x1, gy - y1)
+    moved = math.hypot(x1 - x0, y1 - y0)
+    success = not crashed and layout.in_goal(x1, y1, goal)
+    return (
+        reward.potential_scale * (math.hypot(gx - x0, gy - y0) - dist1),
+        reward.goal_bonus if success else 0.0,
+        reward.crash_penalty if crashed else 0.0,
+        reward.bounce_penalty if bounced else 0.0,
+        reward.idle_penalty if moved < reward.idle_distance else 0.0,
+        success,
+        dist1,
+        moved,
+    )
+
+
+def score_primitive(
+    layout: Layout,
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    yaw1: float,
+    goal: tuple[float, float],
+    crashed: bool,
+    bounced: bool,
+    n_substeps: int,
+    reward: RewardConfig = REWARD,
+    substeps: np.ndarray | None = None,
+) -> PrimitiveOutcome:
+    """The outcome of a primitive that went from (x0, y0) to (x1, y1, yaw1): its reward parts
+    and flags."""
+    *parts, success, dist1, moved = reward_terms(
+        layout, x0, y0, x1, y1, goal, crashed, bounced, reward
+    )
     return PrimitiveOutcome(
-        reward=r_potential + r_goal + r_crash + r_bounce + r_idle,
-        parts={
-            "reward/potential": r_potential,
-            "reward/goal": r_goal,
-            "reward/crash": r_crash,
-            "reward/bounce": r_bounce,
-            "reward/idle": r_idle,
-        },
+        reward=sum(parts),
+        parts=dict(zip(REWARD_PARTS, parts, strict=True)),
         success=success,
         crashed=crashed,
         bounced=bounced,
         pose=(x1, y1, math.remainder(yaw1, math.tau)),
         distance_to_goal=dist1,
         moved=moved,
-        n_substeps=n,
+        n_substeps=n_substeps,
         substeps=substeps,
     )

@@ -121,8 +121,9 @@ def test_training_starts_are_stratified_and_fixed_by_the_seed():
     assert not heldout & {s for _, s in pairs}
 
 
-def test_pool_scores_agree_with_the_yardstick_and_across_workers():
-    cfg = FitnessConfig(per_corner=3, seed=0)
+@pytest.mark.parametrize("physics", ["kinematic", "mujoco"])
+def test_pool_scores_agree_with_the_yardstick_and_across_workers(physics):
+    cfg = FitnessConfig(per_corner=3, seed=0, physics=physics)
     goals = LAYOUT.goals[:1]
     pairs = training_starts(LAYOUT, goals, cfg)
     progs = [
@@ -141,9 +142,28 @@ def test_pool_scores_agree_with_the_yardstick_and_across_workers():
     runs = [rollout(progs[0], env, goal=g, start=s, mode="cyclic") for g, s in pairs]
     ret = np.mean([t.episode_return for t in runs])
     succ = np.mean([t.success for t in runs])
-    assert a[0].mean_return == pytest.approx(ret)
+    assert a[0].mean_return == pytest.approx(ret, abs=1e-6 if physics == "kinematic" else 0)
     penalty = cfg.token_penalty * len(progs[0])
-    assert a[0].fitness == pytest.approx(ret + cfg.success_bonus * succ - penalty)
+    assert a[0].fitness == pytest.approx(ret + cfg.success_bonus * succ - penalty, abs=1e-6)
+
+
+def test_kinematic_and_mujoco_pools_score_programs_alike():
+    """The closed-form physics gives MuJoCo's successes and, within rounding, its returns,
+    here for the example programs on 16 training starts per corner (half of them blocked)."""
+    from pathlib import Path
+
+    progs = [parse(p.read_text()) for p in sorted(Path("examples").glob("*.prog"))]
+    assert len(progs) >= 5
+    kin = FitnessConfig(per_corner=16, seed=5, physics="kinematic")
+    pairs = training_starts(LAYOUT, LAYOUT.goals, kin)
+    with (
+        FitnessPool(pairs, kin, workers=1) as k,
+        FitnessPool(pairs, FitnessConfig(per_corner=16, seed=5, physics="mujoco"), workers=1) as m,
+    ):
+        for a, b in zip(k.score(progs), m.score(progs), strict=True):
+            assert a.success_rate == b.success_rate
+            assert a.mean_return == pytest.approx(b.mean_return, abs=1e-5)
+        assert k.primitives == m.primitives
 
 
 def test_eval_reports_clear_and_blocked_starts_and_one_corner():

@@ -253,3 +253,21 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     assert 1 <= len(doc["refine"]["rounds"]) <= TINY.chains
     assert main([*doc["eval_command"].split()[1:], "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]
+
+
+def test_kinematic_physics_finds_mujocos_program_and_is_checked_on_mujoco(tmp_path, capsys):
+    """Candidates scored by the closed-form physics (the default) lead the search where MuJoCo's
+    scores lead it; the best program's fitness is scored again on MuJoCo and printed."""
+    kin = _search(tmp_path / "k", "--no-ppo", "--no-video", seed="2")
+    out, _ = capsys.readouterr()
+    assert "(kinematic physics; MuJoCo's: fitness " in out
+    muj = _search(tmp_path / "m", "--no-ppo", "--no-video", "--physics", "mujoco", seed="2")
+    assert kin["config"]["fitness"]["physics"] == "kinematic"
+    assert muj["config"]["fitness"]["physics"] == "mujoco"
+    assert kin["best"]["text"] == muj["best"]["text"]
+    assert kin["evaluations"] == muj["evaluations"]
+    check = kin["best_mujoco_fitness"]
+    assert check["success_rate"] == kin["best"]["fitness"]["success_rate"]
+    assert check["fitness"] == pytest.approx(kin["best"]["fitness"]["fitness"], abs=1e-5)
+    assert muj["best_mujoco_fitness"] is None
+    assert "--physics mujoco" in (tmp_path / "m" / "best.prog").read_text().splitlines()[0]

@@ -1,0 +1,253 @@
+"""The arena's primitives in closed form: MuJoCo's substep rules without MuJoCo, for search.
+
+The arena is built so that its physics has simple rules (see ``assets/arena.xml``): Euler steps
+integrate the commanded joint velocities exactly in free space; a contact exists once the disc
+overlaps a wall or an obstacle (the centre nearer than the agent's radius) and removes the
+velocity component into it within that substep, with no push back; the contact sensors report
+the contacts found at the pose a substep starts from. ``kinematic_primitive`` applies those
+rules substep by substep where a contact is present and jumps over the substeps between
+contacts in one step (the first contact is found by a ray against each wall and each obstacle
+grown by the radius), so a primitive costs a few microseconds of Python instead of tens of
+``mj_step`` calls.
+
+It is a model of MuJoCo's result, not MuJoCo's: positions agree to ~1e-8 (the solver's
+residual, float rounding), so an episode can part from MuJoCo's only where a condition's value
+or a contact test lands that close to its threshold. ``tests/sim/test_kinematic.py`` measures
+how often episodes part on random programs. The search may score candidates with it
+(``FitnessConfig.physics``); every figure a user is shown (``eval``, held-out judgement, videos)
+comes from MuJoCo.
+"""
+
+from __future__ import annotations
+
+import math
+
+from leaps_mj.dsl.tokens import Tok
+from leaps_mj.sim.arena import Box, Layout, facing_error
+from leaps_mj.sim.env import MOVE_MAX, TURN_MAX, ArenaEnv
+from leaps_mj.sim.primitives import (
+    DRIVE,
+    REWARD,
+    DriveConfig,
+    PrimitiveOutcome,
+    RewardConfig,
+    reward_terms,
+    score_primitive,
+)
+
+_INF = math.inf
+_NONE: list[tuple[float, float]] = []
+
+
+def _box_contact_time(px: float, py: float, vx: float, vy: float, b: Box, r: float) -> float:
+    """Smallest t >= 0 at which (px, py) + t (vx, vy) comes within ``r`` of box ``b``; inf if
+    it never does. The start is assumed farther than ``r`` from the box."""
+    tmin, tmax = 0.0, _INF
+    for p, v, c, e in ((px, vx, b.cx, b.hx + r), (py, vy, b.cy, b.hy + r)):
+        if v == 0.0:
+            if abs(p - c) > e:
+                return _INF
+            continue
+        t1, t2 = (c - e - p) / v, (c + e - p) / v
+        if t1 > t2:
+            t1, t2 = t2, t1
+        tmin, tmax = max(tmin, t1), min(tmax, t2)
+        if tmin > tmax:
+            return _INF
+    qx, qy = px + tmin * vx, py + tmin * vy
+    if abs(qx - b.cx) <= b.hx or abs(qy - b.cy) <= b.hy:
+        return tmin  # enters the grown box through a face
+    # Enters a corner square of the grown box: the rounded corner is a circle of radius r.
+    ccx = b.cx + math.copysign(b.hx, qx - b.cx)
+    ccy = b.cy + math.copysign(b.hy, qy - b.cy)
+    fx, fy = px - ccx, py - ccy
+    a = vx * vx + vy * vy
+    half_b = fx * vx + fy * vy
+    disc = half_b * half_b - a * (fx * fx + fy * fy - r * r)
+    if disc < 0.0:
+        return _INF
+    t = (-half_b - math.sqrt(disc)) / a
+    return t if tmin <= t <= tmax else _INF
+
+
+def _contacts(layout: Layout, x: float, y: float) -> tuple[list[tuple[float, float]], bool]:
+    """Unit normals (pointing into the arena's free space) of the contacts at (x, y), and
+    whether one of them is an obstacle's."""
+    r = layout.agent_radius
+    if (
+        x - layout.xmin >= r
+        and layout.xmax - x >= r
+        and y - layout.ymin >= r
+        and layout.ymax - y >= r
+        and all(b.distance(x, y) >= r for b in layout.obstacles)
+    ):
+        return _NONE, False
+    normals: list[tuple[float, float]] = []
+    if x - layout.xmin < r:
+        normals.append((1.0, 0.0))
+    if layout.xmax - x < r:
+        normals.append((-1.0, 0.0))
+    if y - layout.ymin < r:
+        normals.append((0.0, 1.0))
+    if layout.ymax - y < r:
+        normals.append((0.0, -1.0))
+    hit = False
+    for b in layout.obstacles:
+        dx, dy = x - b.cx, y - b.cy
+        ox, oy = abs(dx) - b.hx, abs(dy) - b.hy
+        if ox <= 0.0 and oy <= 0.0:  # centre inside the box: push out along the nearer face
+            hit = True
+            if ox > oy:
+                normals.append((math.copysign(1.0, dx), 0.0))
+            else:
+                normals.append((0.0, math.copysign(1.0, dy)))
+            continue
+        nx, ny = math.copysign(max(ox, 0.0), dx), math.copysign(max(oy, 0.0), dy)
+        d = math.hypot(nx, ny)
+        if d < r:
+            hit = True
+            normals.append((nx / d, ny / d))
+    return normals, hit
+
+
+def _free_steps(layout: Layout, x: float, y: float, sx: float, sy: float) -> float:
+    """Substeps of displacement (sx, sy) after which the disc first meets a wall or an
+    obstacle it is not touching now (a real number; inf if never)."""
+    r = layout.agent_radius
+    t = _INF
+    if sx < 0.0 and x - layout.xmin >= r:
+        t = min(t, (x - layout.xmin - r) / -sx)
+    elif sx > 0.0 and layout.xmax - x >= r:
+        t = min(t, (layout.xmax - r - x) / sx)
+    if sy < 0.0 and y - layout.ymin >= r:
+        t = min(t, (y - layout.ymin - r) / -sy)
+    elif sy > 0.0 and layout.ymax - y >= r:
+        t = min(t, (layout.ymax - r - y) / sy)
+    for b in layout.obstacles:
+        if b.distance(x, y) >= r:
+            t = min(t, _box_contact_time(x, y, sx, sy, b, r))
+    return t
+
+
+def kinematic_motion(
+    layout: Layout,
+    x: float,
+    y: float,
+    yaw: float,
+    move: float,
+    turn: float,
+    timestep: float,
+    drive: DriveConfig = DRIVE,
+) -> tuple[float, float, float, bool, bool, int]:
+    """Turns by ``turn`` rad, then moves ``move`` forward, by the arena's substep rules, from
+    (x, y, unwrapped yaw): the pose after it (yaw unwrapped, as MuJoCo's ``qpos`` keeps it),
+    whether it crashed, whether a wall bounced it, and the substeps it took."""
+    dt = timestep
+    n = 0
+    crashed = bounced = False
+    if turn != 0.0:
+        k = math.ceil(abs(turn) / (drive.turn_rate * dt))
+        w = turn / (k * dt)
+        for _ in range(k):
+            yaw += w * dt
+        n += k
+
+    if move > 0.0:
+        ux, uy = math.cos(yaw), math.sin(yaw)
+        k = math.ceil(move / (drive.speed * dt))
+        v = move / (k * dt)
+        cvx, cvy = v * ux, v * uy
+        vx, vy = cvx, cvy
+        tol = drive.stop_fraction * v
+        left = k
+        while left > 0:
+            normals, hit = _contacts(layout, x, y)
+            if normals and (hit or any(vx * nx + vy * ny < 0.0 for nx, ny in normals)):
+                # A contact that changes the velocity: one substep, then the sensor's checks.
+                for nx, ny in normals:
+                    vn = vx * nx + vy * ny
+                    if vn < 0.0:
+                        vx, vy = vx - vn * nx, vy - vn * ny
+                x, y = x + vx * dt, y + vy * dt
+                left -= 1
+                n += 1
+                if hit:
+                    crashed = True
+                    break
+                if abs(vx - cvx) + abs(vy - cvy) > tol:
+                    bounced = True
+                if vx * ux + vy * uy <= tol:
+                    break
+                continue
+            # No contact changes the velocity here (a wall it rests on or slides along, if any,
+            # gives the same sensor checks as at the substep that made it slide): fly on to the
+            # substep that starts at a new contact.
+            sx, sy = vx * dt, vy * dt
+            free = _free_steps(layout, x, y, sx, sy)
+            j = left if free >= left else math.floor(free) + 1
+            x, y = x + j * sx, y + j * sy
+            left -= j
+            n += j
+
+    return x, y, yaw, crashed, bounced, n
+
+
+def kinematic_primitive(
+    layout: Layout,
+    pose: tuple[float, float, float],
+    move: float,
+    turn: float,
+    goal: tuple[float, float],
+    timestep: float,
+    drive: DriveConfig = DRIVE,
+    reward: RewardConfig = REWARD,
+) -> tuple[PrimitiveOutcome, float]:
+    """:func:`kinematic_motion` from ``pose`` (x, y, unwrapped yaw), scored as
+    ``execute_primitive`` scores MuJoCo's: the outcome (its yaw wrapped to [-pi, pi]) and the
+    unwrapped yaw after it (where the next primitive starts)."""
+    x0, y0, yaw0 = pose
+    x, y, yaw, crashed, bounced, n = kinematic_motion(
+        layout, x0, y0, yaw0, move, turn, timestep, drive
+    )
+    return score_primitive(layout, x0, y0, x, y, yaw, goal, crashed, bounced, n, reward), yaw
+
+
+class KinematicWorld:
+    """The interpreter's ``World`` for one episode at a time by :func:`kinematic_primitive`,
+    keeping only what a fitness needs (return, success, primitives): no Trajectory, no
+    MuJoCo data. Same clipping, limits, conditions and reward as ``ArenaEnv``."""
+
+    def __init__(self, env: ArenaEnv):
+        self.layout = env.layout
+        self.timestep = env.arena.timestep
+        self.drive, self.reward = env.config.drive, env.config.reward
+        self.max_steps = env.config.max_steps
+        lay = self.layout
+        self._measures = {
+            Tok.NEAR_GOAL: lambda: math.hypot(self.goal[0] - self.x, self.goal[1] - self.y),
+            Tok.FACING_GOAL: lambda: facing_error(self.x, self.y, self.yaw, self.goal),
+            Tok.NEAR_OBSTACLE: lambda: lay.obstacle_distance(self.x, self.y),
+            Tok.NEAR_BORDER: lambda: lay.border_distance(self.x, self.y),
+        }
+        self.measure = lambda kind: self._measures[kind]()
+
+    def reset(self, goal: tuple[float, float], start: tuple[float, float, float]) -> None:
+        self.goal = goal
+        self.x, self.y, self.yaw = start
+        self.ret, self.steps, self.success, self.crashed = 0.0, 0, False, False
+
+    def primitive(self, move: float, turn: float) -> bool:
+        x0, y0 = self.x, self.y
+        move = MOVE_MAX if move > MOVE_MAX else 0.0 if move < 0.0 else move
+        turn = TURN_MAX if turn > TURN_MAX else -TURN_MAX if turn < -TURN_MAX else turn
+        x, y, self.yaw, crashed, bounced, _ = kinematic_motion(
+            self.layout, x0, y0, self.yaw, move, turn, self.timestep, self.drive
+        )
+        pot, goal, crash, bounce, idle, success, _, _ = reward_terms(
+            self.layout, x0, y0, x, y, self.goal, crashed, bounced, self.reward
+        )
+        self.x, self.y = x, y
+        self.ret += pot + goal + crash + bounce + idle
+        self.steps += 1
+        self.success, self.crashed = success, crashed
+        return success or crashed or self.steps >= self.max_steps

@@ -5,7 +5,10 @@ Prints, measured in one run:
   - primitives/s of env.step with the grid observation (random actions);
   - the ratio of program execution time to the bare mj_step calls those primitives integrate:
     every mj_step call made during execution is recorded (its state and nstep) and replayed on
-    its own, so the floor is the same physics, contacts included, with nothing around it.
+    its own, so the floor is the same physics, contacts included, with nothing around it;
+  - the same episodes on the closed-form physics a search scores candidates with
+    (``leaps_mj.sim.kinematic.KinematicWorld``), as a ratio of MuJoCo's time (below 1.0:
+    faster), and how many of them end differently (none expected).
 
 Usage: .venv/bin/python scripts/bench_env.py [--episodes 100] [--rounds 5] [--json]
 """
@@ -24,6 +27,7 @@ from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim import primitives
 from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.kinematic import KinematicWorld
 
 SCHEMA_VERSION = 1
 
@@ -131,6 +135,46 @@ def bench_programs(episodes: int, seed: int, mode: str, rounds: int) -> dict[str
     }
 
 
+def bench_kinematic(episodes: int, seed: int, mode: str, rounds: int) -> dict[str, float]:
+    """The programs' episodes on MuJoCo and on the closed-form physics, alternated, each
+    keeping its best time; and the episodes whose primitives, success or crash differ."""
+    cfg = InterpreterConfig(mode=mode)
+    env = ArenaEnv(obs_mode="vector")
+    world = KinematicWorld(env)
+    starts = []
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        starts.append((env.goal, env.pose))
+    mj = kin = 0.0
+    differ = prims = 0
+    for _name, program in programs():
+        best_mj = best_kin = np.inf
+        for _ in range(rounds):
+            best_mj = min(best_mj, run_episodes(env, program, episodes, seed, cfg)[0])
+            t0 = time.perf_counter()
+            for goal, start in starts:
+                world.reset(goal, start)
+                run_program(program, world, cfg)
+            best_kin = min(best_kin, time.perf_counter() - t0)
+        mj, kin = mj + best_mj, kin + best_kin
+        for ep, (goal, start) in enumerate(starts):
+            env.reset(seed=seed + ep)
+            steps = run_program(program, env, cfg).steps
+            world.reset(goal, start)
+            run_program(program, world, cfg)
+            prims += steps
+            last = env.last_outcome
+            ends = (env.steps, bool(last and last.success), bool(last and last.crashed))
+            differ += ends != (world.steps, world.success, world.crashed)
+    return {
+        "primitives": prims,
+        "mujoco_seconds": mj,
+        "kinematic_seconds": kin,
+        "ratio_to_mujoco": kin / mj,
+        "episodes_ending_differently": differ,
+    }
+
+
 def bench_steps(steps: int, seed: int, rounds: int) -> dict[str, float]:
     env = ArenaEnv(obs_mode="grid")
     rng = np.random.default_rng(seed)
@@ -162,6 +206,7 @@ def main() -> None:
         "program_execution_once": bench_programs(args.episodes, args.seed, "once", args.rounds),
         "program_execution_cyclic": bench_programs(args.episodes, args.seed, "cyclic", args.rounds),
         "env_step_grid": bench_steps(args.steps, args.seed, args.rounds),
+        "kinematic_cyclic": bench_kinematic(args.episodes, args.seed, "cyclic", args.rounds),
     }
     if args.json:
         print(json.dumps(result, indent=2))
@@ -176,6 +221,12 @@ def main() -> None:
         )
     r = result["env_step_grid"]
     print(f"{'env_step_grid':28s} {r['steps_per_s']:9.0f} primitives/s (env.step + 16x32x32 obs)")
+    r = result["kinematic_cyclic"]
+    print(
+        f"{'kinematic_cyclic':28s} ratio to MuJoCo {r['ratio_to_mujoco']:.3f} "
+        f"({1 / r['ratio_to_mujoco']:.1f}x faster) on the same {r['primitives']} primitives; "
+        f"episodes ending differently: {r['episodes_ending_differently']}"
+    )
 
 
 if __name__ == "__main__":

@@ -20,10 +20,12 @@ comes from MuJoCo.
 
 from __future__ import annotations
 
+import functools
 import math
+from typing import NamedTuple
 
 from leaps_mj.dsl.tokens import Tok
-from leaps_mj.sim.arena import Box, Layout, facing_error
+from leaps_mj.sim.arena import Layout, facing_error, goal_distance
 from leaps_mj.sim.env import MOVE_MAX, TURN_MAX, ArenaEnv
 from leaps_mj.sim.primitives import (
     DRIVE,
@@ -39,11 +41,39 @@ _INF = math.inf
 _NONE: list[tuple[float, float]] = []
 
 
-def _box_contact_time(px: float, py: float, vx: float, vy: float, b: Box, r: float) -> float:
-    """Smallest t >= 0 at which (px, py) + t (vx, vy) comes within ``r`` of box ``b``; inf if
+class Geometry(NamedTuple):
+    """A layout as the closed-form physics reads it: wall faces moved in by the agent's radius
+    (where the centre starts to touch them) and boxes as (cx, cy, hx, hy)."""
+
+    r: float
+    xlo: float
+    xhi: float
+    ylo: float
+    yhi: float
+    boxes: tuple[tuple[float, float, float, float], ...]
+
+
+@functools.lru_cache(maxsize=64)
+def geometry(layout: Layout) -> Geometry:
+    r = layout.agent_radius
+    return Geometry(
+        r,
+        layout.xmin + r,
+        layout.xmax - r,
+        layout.ymin + r,
+        layout.ymax - r,
+        tuple((b.cx, b.cy, b.hx, b.hy) for b in layout.obstacles),
+    )
+
+
+def _box_contact_time(
+    px: float, py: float, vx: float, vy: float, box: tuple[float, float, float, float], r: float
+) -> float:
+    """Smallest t >= 0 at which (px, py) + t (vx, vy) comes within ``r`` of the box; inf if
     it never does. The start is assumed farther than ``r`` from the box."""
+    cx, cy, hx, hy = box
     tmin, tmax = 0.0, _INF
-    for p, v, c, e in ((px, vx, b.cx, b.hx + r), (py, vy, b.cy, b.hy + r)):
+    for p, v, c, e in ((px, vx, cx, hx + r), (py, vy, cy, hy + r)):
         if v == 0.0:
             if abs(p - c) > e:
                 return _INF
@@ -51,16 +81,18 @@ def _box_contact_time(px: float, py: float, vx: float, vy: float, b: Box, r: flo
         t1, t2 = (c - e - p) / v, (c + e - p) / v
         if t1 > t2:
             t1, t2 = t2, t1
-        tmin, tmax = max(tmin, t1), min(tmax, t2)
+        if t1 > tmin:
+            tmin = t1
+        if t2 < tmax:
+            tmax = t2
         if tmin > tmax:
             return _INF
     qx, qy = px + tmin * vx, py + tmin * vy
-    if abs(qx - b.cx) <= b.hx or abs(qy - b.cy) <= b.hy:
+    if abs(qx - cx) <= hx or abs(qy - cy) <= hy:
         return tmin  # enters the grown box through a face
     # Enters a corner square of the grown box: the rounded corner is a circle of radius r.
-    ccx = b.cx + math.copysign(b.hx, qx - b.cx)
-    ccy = b.cy + math.copysign(b.hy, qy - b.cy)
-    fx, fy = px - ccx, py - ccy
+    fx = px - (cx + math.copysign(hx, qx - cx))
+    fy = py - (cy + math.copysign(hy, qy - cy))
     a = vx * vx + vy * vy
     half_b = fx * vx + fy * vy
     disc = half_b * half_b - a * (fx * fx + fy * fy - r * r)
@@ -70,31 +102,17 @@ def _box_contact_time(px: float, py: float, vx: float, vy: float, b: Box, r: flo
     return t if tmin <= t <= tmax else _INF
 
 
-def _contacts(layout: Layout, x: float, y: float) -> tuple[list[tuple[float, float]], bool]:
+def _contacts(g: Geometry, x: float, y: float) -> tuple[list[tuple[float, float]], bool]:
     """Unit normals (pointing into the arena's free space) of the contacts at (x, y), and
     whether one of them is an obstacle's."""
-    r = layout.agent_radius
-    if (
-        x - layout.xmin >= r
-        and layout.xmax - x >= r
-        and y - layout.ymin >= r
-        and layout.ymax - y >= r
-        and all(b.distance(x, y) >= r for b in layout.obstacles)
-    ):
-        return _NONE, False
-    normals: list[tuple[float, float]] = []
-    if x - layout.xmin < r:
-        normals.append((1.0, 0.0))
-    if layout.xmax - x < r:
-        normals.append((-1.0, 0.0))
-    if y - layout.ymin < r:
-        normals.append((0.0, 1.0))
-    if layout.ymax - y < r:
-        normals.append((0.0, -1.0))
+    r = g.r
     hit = False
-    for b in layout.obstacles:
-        dx, dy = x - b.cx, y - b.cy
-        ox, oy = abs(dx) - b.hx, abs(dy) - b.hy
+    normals: list[tuple[float, float]] = []
+    for cx, cy, hx, hy in g.boxes:
+        dx, dy = x - cx, y - cy
+        ox, oy = abs(dx) - hx, abs(dy) - hy
+        if ox >= r or oy >= r:
+            continue
         if ox <= 0.0 and oy <= 0.0:  # centre inside the box: push out along the nearer face
             hit = True
             if ox > oy:
@@ -102,35 +120,47 @@ def _contacts(layout: Layout, x: float, y: float) -> tuple[list[tuple[float, flo
             else:
                 normals.append((0.0, math.copysign(1.0, dy)))
             continue
-        nx, ny = math.copysign(max(ox, 0.0), dx), math.copysign(max(oy, 0.0), dy)
+        nx = math.copysign(ox, dx) if ox > 0.0 else 0.0
+        ny = math.copysign(oy, dy) if oy > 0.0 else 0.0
         d = math.hypot(nx, ny)
         if d < r:
             hit = True
             normals.append((nx / d, ny / d))
-    return normals, hit
+    if x < g.xlo:
+        normals.append((1.0, 0.0))
+    if x > g.xhi:
+        normals.append((-1.0, 0.0))
+    if y < g.ylo:
+        normals.append((0.0, 1.0))
+    if y > g.yhi:
+        normals.append((0.0, -1.0))
+    return (normals or _NONE), hit
 
 
-def _free_steps(layout: Layout, x: float, y: float, sx: float, sy: float) -> float:
-    """Substeps of displacement (sx, sy) after which the disc first meets a wall or an
-    obstacle it is not touching now (a real number; inf if never)."""
-    r = layout.agent_radius
+def _free_steps(g: Geometry, x: float, y: float, sx: float, sy: float) -> float:
+    """Substeps of displacement (sx, sy) after which the disc first meets a wall it is not
+    touching now or an obstacle (it touches none now): a real number, inf if never."""
     t = _INF
-    if sx < 0.0 and x - layout.xmin >= r:
-        t = min(t, (x - layout.xmin - r) / -sx)
-    elif sx > 0.0 and layout.xmax - x >= r:
-        t = min(t, (layout.xmax - r - x) / sx)
-    if sy < 0.0 and y - layout.ymin >= r:
-        t = min(t, (y - layout.ymin - r) / -sy)
-    elif sy > 0.0 and layout.ymax - y >= r:
-        t = min(t, (layout.ymax - r - y) / sy)
-    for b in layout.obstacles:
-        if b.distance(x, y) >= r:
-            t = min(t, _box_contact_time(x, y, sx, sy, b, r))
+    if sx < 0.0:
+        if x >= g.xlo:
+            t = (x - g.xlo) / -sx
+    elif sx > 0.0 and x <= g.xhi:
+        t = (g.xhi - x) / sx
+    if sy < 0.0:
+        if y >= g.ylo and (y - g.ylo) / -sy < t:
+            t = (y - g.ylo) / -sy
+    elif sy > 0.0 and y <= g.yhi and (g.yhi - y) / sy < t:
+        t = (g.yhi - y) / sy
+    r = g.r
+    for box in g.boxes:  # none touches now: that would have been a crash
+        tb = _box_contact_time(x, y, sx, sy, box, r)
+        if tb < t:
+            t = tb
     return t
 
 
 def kinematic_motion(
-    layout: Layout,
+    g: Geometry,
     x: float,
     y: float,
     yaw: float,
@@ -140,8 +170,9 @@ def kinematic_motion(
     drive: DriveConfig = DRIVE,
 ) -> tuple[float, float, float, bool, bool, int]:
     """Turns by ``turn`` rad, then moves ``move`` forward, by the arena's substep rules, from
-    (x, y, unwrapped yaw): the pose after it (yaw unwrapped, as MuJoCo's ``qpos`` keeps it),
-    whether it crashed, whether a wall bounced it, and the substeps it took."""
+    (x, y, unwrapped yaw) in ``g`` (:func:`geometry` of a layout): the pose after it (yaw
+    unwrapped, as MuJoCo's ``qpos`` keeps it), whether it crashed, whether a wall bounced it,
+    and the substeps it took."""
     dt = timestep
     n = 0
     crashed = bounced = False
@@ -161,7 +192,7 @@ def kinematic_motion(
         tol = drive.stop_fraction * v
         left = k
         while left > 0:
-            normals, hit = _contacts(layout, x, y)
+            normals, hit = _contacts(g, x, y)
             if normals and (hit or any(vx * nx + vy * ny < 0.0 for nx, ny in normals)):
                 # A contact that changes the velocity: one substep, then the sensor's checks.
                 for nx, ny in normals:
@@ -183,7 +214,7 @@ def kinematic_motion(
             # gives the same sensor checks as at the substep that made it slide): fly on to the
             # substep that starts at a new contact.
             sx, sy = vx * dt, vy * dt
-            free = _free_steps(layout, x, y, sx, sy)
+            free = _free_steps(g, x, y, sx, sy)
             j = left if free >= left else math.floor(free) + 1
             x, y = x + j * sx, y + j * sy
             left -= j
@@ -207,41 +238,46 @@ def kinematic_primitive(
     unwrapped yaw after it (where the next primitive starts)."""
     x0, y0, yaw0 = pose
     x, y, yaw, crashed, bounced, n = kinematic_motion(
-        layout, x0, y0, yaw0, move, turn, timestep, drive
+        geometry(layout), x0, y0, yaw0, move, turn, timestep, drive
     )
     return score_primitive(layout, x0, y0, x, y, yaw, goal, crashed, bounced, n, reward), yaw
 
 
 class KinematicWorld:
-    """The interpreter's ``World`` for one episode at a time by :func:`kinematic_primitive`,
+    """The interpreter's ``World`` for one episode at a time by :func:`kinematic_motion`,
     keeping only what a fitness needs (return, success, primitives): no Trajectory, no
     MuJoCo data. Same clipping, limits, conditions and reward as ``ArenaEnv``."""
 
     def __init__(self, env: ArenaEnv):
         self.layout = env.layout
+        self.geometry = geometry(env.layout)
         self.timestep = env.arena.timestep
         self.drive, self.reward = env.config.drive, env.config.reward
         self.max_steps = env.config.max_steps
-        lay = self.layout
-        self._measures = {
-            Tok.NEAR_GOAL: lambda: math.hypot(self.goal[0] - self.x, self.goal[1] - self.y),
-            Tok.FACING_GOAL: lambda: facing_error(self.x, self.y, self.yaw, self.goal),
-            Tok.NEAR_OBSTACLE: lambda: lay.obstacle_distance(self.x, self.y),
-            Tok.NEAR_BORDER: lambda: lay.border_distance(self.x, self.y),
-        }
-        self.measure = lambda kind: self._measures[kind]()
 
     def reset(self, goal: tuple[float, float], start: tuple[float, float, float]) -> None:
         self.goal = goal
         self.x, self.y, self.yaw = start
         self.ret, self.steps, self.success, self.crashed = 0.0, 0, False, False
 
+    def measure(self, kind: Tok) -> float:
+        """As ``ArenaEnv.measure``."""
+        if kind is Tok.FACING_GOAL:
+            return facing_error(self.x, self.y, self.yaw, self.goal)
+        if kind is Tok.NEAR_OBSTACLE:
+            return self.layout.obstacle_distance(self.x, self.y)
+        if kind is Tok.NEAR_GOAL:
+            return goal_distance(self.x, self.y, self.goal)
+        if kind is Tok.NEAR_BORDER:
+            return self.layout.border_distance(self.x, self.y)
+        raise ValueError(f"{kind!r} is not a condition token")
+
     def primitive(self, move: float, turn: float) -> bool:
         x0, y0 = self.x, self.y
         move = MOVE_MAX if move > MOVE_MAX else 0.0 if move < 0.0 else move
         turn = TURN_MAX if turn > TURN_MAX else -TURN_MAX if turn < -TURN_MAX else turn
         x, y, self.yaw, crashed, bounced, _ = kinematic_motion(
-            self.layout, x0, y0, self.yaw, move, turn, self.timestep, self.drive
+            self.geometry, x0, y0, self.yaw, move, turn, self.timestep, self.drive
         )
         pot, goal, crash, bounce, idle, success, _, _ = reward_terms(
             self.layout, x0, y0, x, y, self.goal, crashed, bounced, self.reward

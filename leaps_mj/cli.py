@@ -731,7 +731,13 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         default=0,
         metavar="ROUNDS",
         help="after CEM, prune its best and add up to ROUNDS rules by enumerated insertion, "
-        "along two chains (default 0: off)",
+        "along --chains chains (default 0: off)",
+    )
+    p.add_argument(
+        "--chains",
+        type=_int_in(1, 16),
+        default=2,
+        help="with --refine: the first round's best structures each refined on (default 2)",
     )
 
 
@@ -883,7 +889,9 @@ def _search_config(args: argparse.Namespace, method: str):
             goals=goals,
             seed=args.seed,
             cem=cem_cfg,
-            refine=RefineConfig(rounds=getattr(args, "refine", 0)),
+            refine=RefineConfig(
+                rounds=getattr(args, "refine", 0), chains=getattr(args, "chains", 2)
+            ),
             fitness=fit,
             method=method,
             budget=args.budget,

@@ -53,7 +53,11 @@ def write_search(
             f"# found by: leaps-mj {who} --goal {goal_arg(cfg.goals)} --seed {cfg.seed} "
             + (f"--train-on {cfg.fitness.train_on} " if cfg.fitness.train_on != "corners" else "")
             + (f"--arena {out / 'arena.json'} " if cfg.arena is not None else "")
-            + (f"--refine {cfg.refine.rounds} " if cfg.refine.rounds else "")
+            + (
+                f"--refine {cfg.refine.rounds} --chains {cfg.refine.chains} "
+                if cfg.refine.rounds
+                else ""
+            )
             + f"({cfg.fitness.mode} mode)\n"
             + to_text(result.program)
             + "\n",

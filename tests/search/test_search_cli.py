@@ -238,19 +238,19 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     import leaps_mj.search.refine as refine_mod
     from tests.search.test_refine import TINY
 
-    def tiny(rounds):  # the CLI sets the rounds; the tiny grid and race are the unit tests'
-        return replace(TINY, rounds=rounds)
+    def tiny(rounds, chains):  # the CLI sets these; the tiny grid and race are the unit tests'
+        return replace(TINY, rounds=rounds, chains=chains)
 
     monkeypatch.setattr(refine_mod, "RefineConfig", tiny)
-    doc = _search(tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1")
+    doc = _search(tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1", "--chains", "3")
     out, err = capsys.readouterr()
     assert "refinement: 1 rounds on " in out and f"on {TINY.per_corner} training starts" in out
     assert "# refine round 1 (chain 1):" in err
-    assert "--refine 1 " in (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
-    assert doc["config"]["refine"]["rounds"] == 1
+    assert "--refine 1 --chains 3 " in (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
+    assert doc["config"]["refine"]["rounds"] == 1 and doc["config"]["refine"]["chains"] == 3
     # one round: each chain's record is the shared first round
     assert {x["round"] for x in doc["refine"]["rounds"]} == {0}
-    assert 1 <= len(doc["refine"]["rounds"]) <= TINY.chains
+    assert 1 <= len(doc["refine"]["rounds"]) <= 3
     assert main([*doc["eval_command"].split()[1:], "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]
 

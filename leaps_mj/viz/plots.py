@@ -159,8 +159,23 @@ def cem_curves(curves: dict[str, Sequence[dict]], path: str | Path) -> Path:
     """Every search's best-so-far fitness against program episodes (thin lines), and the mean
     over searches by iteration with a 95% confidence interval."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
-    for curve in curves.values():
-        left.plot([c["evaluations"] for c in curve], [c["best_fitness"] for c in curve], lw=0.8)
+    # One colour per VAE (a unit id's first part, e.g. vae2 of vae2/ppo1/cem7); many curves are
+    # drawn thin and translucent so that the bundle shows where they go.
+    groups = list(dict.fromkeys(name.split("/")[0] for name in curves))
+    many = len(curves) > 20
+    for name, curve in curves.items():
+        g = groups.index(name.split("/")[0])
+        left.plot(
+            [c["evaluations"] for c in curve],
+            [c["best_fitness"] for c in curve],
+            lw=0.6 if many else 0.8,
+            alpha=0.35 if many else 1.0,
+            color=f"C{g % 10}" if len(groups) > 1 else None,
+        )
+    if 1 < len(groups) <= 10:
+        for g, name in enumerate(groups):
+            left.plot([], [], color=f"C{g}", label=name)
+        left.legend(fontsize=7, loc="lower right")
     left.set_xlabel("program episodes")
     left.set_ylabel("best fitness so far")
     left.set_title(f"{len(curves)} searches", fontsize=9)

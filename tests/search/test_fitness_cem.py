@@ -152,7 +152,8 @@ def test_kinematic_and_mujoco_pools_score_programs_alike():
     here for the example programs on 16 training starts per corner (half of them blocked)."""
     from pathlib import Path
 
-    progs = [parse(p.read_text()) for p in sorted(Path("examples").glob("*.prog"))]
+    examples = Path(__file__).resolve().parents[2] / "examples"
+    progs = [parse(p.read_text()) for p in sorted(examples.glob("*.prog"))]
     assert len(progs) >= 5
     kin = FitnessConfig(per_corner=16, seed=5, physics="kinematic")
     pairs = training_starts(LAYOUT, LAYOUT.goals, kin)

@@ -4,7 +4,7 @@ The arena is built so that its physics has simple rules (see ``assets/arena.xml`
 integrate the commanded joint velocities exactly in free space; a contact exists once the disc
 overlaps a wall or an obstacle (the centre nearer than the agent's radius) and removes the
 velocity component into it within that substep, with no push back; the contact sensors report
-the contacts found at the pose a substep starts from. ``kinematic_primitive`` applies those
+the contacts found at the pose a substep starts from. ``kinematic_motion`` applies those
 rules substep by substep where a contact is present and jumps over the substeps between
 contacts in one step (the first contact is found by a ray against each wall and each obstacle
 grown by the radius), so a primitive costs a few microseconds of Python instead of tens of
@@ -27,18 +27,9 @@ from typing import NamedTuple
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim.arena import Layout, facing_error, goal_distance
 from leaps_mj.sim.env import MOVE_MAX, TURN_MAX, ArenaEnv
-from leaps_mj.sim.primitives import (
-    DRIVE,
-    REWARD,
-    DriveConfig,
-    PrimitiveOutcome,
-    RewardConfig,
-    reward_terms,
-    score_primitive,
-)
+from leaps_mj.sim.primitives import DRIVE, DriveConfig, reward_terms
 
 _INF = math.inf
-_NONE: list[tuple[float, float]] = []
 
 
 class Geometry(NamedTuple):
@@ -134,7 +125,7 @@ def _contacts(g: Geometry, x: float, y: float) -> tuple[list[tuple[float, float]
         normals.append((0.0, 1.0))
     if y > g.yhi:
         normals.append((0.0, -1.0))
-    return (normals or _NONE), hit
+    return normals, hit
 
 
 def _free_steps(g: Geometry, x: float, y: float, sx: float, sy: float) -> float:
@@ -221,26 +212,6 @@ def kinematic_motion(
             n += j
 
     return x, y, yaw, crashed, bounced, n
-
-
-def kinematic_primitive(
-    layout: Layout,
-    pose: tuple[float, float, float],
-    move: float,
-    turn: float,
-    goal: tuple[float, float],
-    timestep: float,
-    drive: DriveConfig = DRIVE,
-    reward: RewardConfig = REWARD,
-) -> tuple[PrimitiveOutcome, float]:
-    """:func:`kinematic_motion` from ``pose`` (x, y, unwrapped yaw), scored as
-    ``execute_primitive`` scores MuJoCo's: the outcome (its yaw wrapped to [-pi, pi]) and the
-    unwrapped yaw after it (where the next primitive starts)."""
-    x0, y0, yaw0 = pose
-    x, y, yaw, crashed, bounced, n = kinematic_motion(
-        geometry(layout), x0, y0, yaw0, move, turn, timestep, drive
-    )
-    return score_primitive(layout, x0, y0, x, y, yaw, goal, crashed, bounced, n, reward), yaw
 
 
 class KinematicWorld:

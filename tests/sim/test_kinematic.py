@@ -12,8 +12,19 @@ from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
 from leaps_mj.sim import starts
 from leaps_mj.sim.arena import Box, build_arena
 from leaps_mj.sim.env import ArenaEnv
-from leaps_mj.sim.kinematic import KinematicWorld, kinematic_primitive
+from leaps_mj.sim.kinematic import KinematicWorld, geometry, kinematic_motion
+from leaps_mj.sim.primitives import score_primitive
 from leaps_mj.sim.rollout import rollout
+
+
+def kinematic_primitive(layout, pose, move, turn, goal, timestep):
+    """The closed-form motion from ``pose`` (x, y, unwrapped yaw), scored as MuJoCo's primitives
+    are: the outcome and the unwrapped yaw after it."""
+    x0, y0, yaw0 = pose
+    x, y, yaw, crashed, bounced, n = kinematic_motion(
+        geometry(layout), x0, y0, yaw0, move, turn, timestep
+    )
+    return score_primitive(layout, x0, y0, x, y, yaw, goal, crashed, bounced, n), yaw
 
 
 def _arenas():

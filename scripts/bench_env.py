@@ -8,7 +8,10 @@ Prints, measured in one run:
     its own, so the floor is the same physics, contacts included, with nothing around it;
   - the same episodes on the closed-form physics a search scores candidates with
     (``leaps_mj.sim.kinematic.KinematicWorld``), as a ratio of MuJoCo's time (below 1.0:
-    faster), and how many of them end differently (none expected).
+    faster), and how many of them end differently (none expected); then the same episodes in
+    the compiled loop a search runs them in (``leaps_mj.sim.compiled``), its ratio to MuJoCo
+    and to the Python loop, and how many of its returns differ from the Python loop's at all
+    (none expected: they agree to the bit).
 
 Usage: .venv/bin/python scripts/bench_env.py [--episodes 100] [--rounds 5] [--json]
 """
@@ -25,7 +28,7 @@ import numpy as np
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.tokens import Tok
-from leaps_mj.sim import primitives
+from leaps_mj.sim import compiled, primitives
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.kinematic import KinematicWorld
 
@@ -145,10 +148,14 @@ def bench_kinematic(episodes: int, seed: int, mode: str, rounds: int) -> dict[st
     for ep in range(episodes):
         env.reset(seed=seed + ep)
         starts.append((env.goal, env.pose))
-    mj = kin = 0.0
-    differ = prims = 0
+    goals = np.array([g for g, _ in starts])
+    poses = np.array([p for _, p in starts])
+    arena = compiled.arena_of(env)
+    compiled.warm_up()
+    mj = kin = comp = 0.0
+    differ = prims = comp_differ = 0
     for _name, program in programs():
-        best_mj = best_kin = np.inf
+        best_mj = best_kin = best_comp = np.inf
         for _ in range(rounds):
             best_mj = min(best_mj, run_episodes(env, program, episodes, seed, cfg)[0])
             t0 = time.perf_counter()
@@ -156,7 +163,12 @@ def bench_kinematic(episodes: int, seed: int, mode: str, rounds: int) -> dict[st
                 world.reset(goal, start)
                 run_program(program, world, cfg)
             best_kin = min(best_kin, time.perf_counter() - t0)
-        mj, kin = mj + best_mj, kin + best_kin
+            t0 = time.perf_counter()  # as a search runs a candidate: compile, then all starts
+            rets, _, _ = compiled.run_episodes(
+                compiled.compile_program(program), arena, goals, poses, cfg
+            )
+            best_comp = min(best_comp, time.perf_counter() - t0)
+        mj, kin, comp = mj + best_mj, kin + best_kin, comp + best_comp
         for ep, (goal, start) in enumerate(starts):
             env.reset(seed=seed + ep)
             steps = run_program(program, env, cfg).steps
@@ -166,12 +178,17 @@ def bench_kinematic(episodes: int, seed: int, mode: str, rounds: int) -> dict[st
             last = env.last_outcome
             ends = (env.steps, bool(last and last.success), bool(last and last.crashed))
             differ += ends != (world.steps, world.success, world.crashed)
+            comp_differ += bool(rets[ep] != world.ret)
     return {
         "primitives": prims,
         "mujoco_seconds": mj,
         "kinematic_seconds": kin,
         "ratio_to_mujoco": kin / mj,
         "episodes_ending_differently": differ,
+        "compiled_seconds": comp,
+        "compiled_ratio_to_mujoco": comp / mj,
+        "compiled_ratio_to_kinematic": comp / kin,
+        "compiled_returns_differing": comp_differ,
     }
 
 
@@ -226,6 +243,12 @@ def main() -> None:
         f"{'kinematic_cyclic':28s} ratio to MuJoCo {r['ratio_to_mujoco']:.3f} "
         f"({1 / r['ratio_to_mujoco']:.1f}x faster) on the same {r['primitives']} primitives; "
         f"episodes ending differently: {r['episodes_ending_differently']}"
+    )
+    print(
+        f"{'compiled_cyclic':28s} ratio to MuJoCo {r['compiled_ratio_to_mujoco']:.4f} "
+        f"({1 / r['compiled_ratio_to_mujoco']:.0f}x faster), to the Python loop "
+        f"{r['compiled_ratio_to_kinematic']:.3f} ({1 / r['compiled_ratio_to_kinematic']:.0f}x); "
+        f"returns differing from it: {r['compiled_returns_differing']}"
     )
 
 

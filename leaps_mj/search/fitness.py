@@ -209,13 +209,25 @@ def _init_worker(
 
     arenas = arenas or [None] * len(pairs)
     envs = {v: ArenaEnv(obs_mode="vector", arena=v.arena() if v else None) for v in set(arenas)}
-    worlds = None
+    worlds = compiled = None
     if physics == "kinematic":
+        from leaps_mj.sim.compiled import arena_of, warm_up
         from leaps_mj.sim.kinematic import KinematicWorld
 
+        warm_up()  # loads the machine code once (a fork inherits it loaded)
         made = {v: KinematicWorld(e) for v, e in envs.items()}
         worlds = [made[v] for v in arenas]
-    _WORKER.update(envs=[envs[v] for v in arenas], pairs=pairs, mode=mode, worlds=worlds)
+        # Episodes whose coverage is not asked for run compiled, grouped by arena.
+        order = list(dict.fromkeys(arenas))
+        compiled = (
+            [arena_of(envs[v]) for v in order],
+            np.array([order.index(v) for v in arenas], dtype=np.int64),
+            np.array([g for g, _ in pairs], dtype=np.float64).reshape(-1, 2),
+            np.array([s for _, s in pairs], dtype=np.float64).reshape(-1, 3),
+        )
+    _WORKER.update(
+        envs=[envs[v] for v in arenas], pairs=pairs, mode=mode, worlds=worlds, compiled=compiled
+    )
 
 
 def _init_pool_worker(
@@ -237,6 +249,17 @@ def _run(job: tuple[Program, Sequence[int], bool]) -> tuple[np.ndarray, np.ndarr
     program, idx, cover = job
     envs, pairs, mode, worlds = (_WORKER[k] for k in ("envs", "pairs", "mode", "worlds"))
     rets, wins, steps, covs = np.empty(len(idx)), np.empty(len(idx), bool), 0, []
+    if worlds is not None and not cover:
+        from leaps_mj.sim.compiled import compile_program, run_episodes
+
+        arenas, which, goals, starts = _WORKER["compiled"]
+        code, cfg, idx = compile_program(program), InterpreterConfig(mode=mode), np.asarray(idx)
+        for a in np.unique(which[idx]):
+            at = which[idx] == a
+            r, w, n = run_episodes(code, arenas[a], goals[idx[at]], starts[idx[at]], cfg)
+            rets[at], wins[at] = r, w
+            steps += int(n.sum())
+        return rets, wins, steps, covs
     if worlds is not None:
         cfg = InterpreterConfig(mode=mode, coverage=cover)
         for k, i in enumerate(idx):
@@ -289,6 +312,10 @@ class FitnessPool:
         self.evaluations = 0
         self.primitives = 0
         self._pool = None
+        if cfg.physics == "kinematic":
+            from leaps_mj.sim.compiled import warm_up
+
+            warm_up()  # before the fork: a cold cache compiles once, not in every worker
         if self.workers > 1:
             # fork: workers inherit the loaded modules; made before any torch work in the caller.
             method = "fork" if "fork" in get_all_start_methods() else "spawn"

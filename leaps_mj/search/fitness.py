@@ -12,10 +12,9 @@ from multiprocessing import get_all_start_methods, get_context
 
 import numpy as np
 
-from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
 from leaps_mj.dsl.interpreter import MODES
-from leaps_mj.dsl.parser import parse
-from leaps_mj.dsl.printer import to_text
+from leaps_mj.dsl.printer import fmt_param, to_text
 from leaps_mj.search.evaluate import is_blocked
 from leaps_mj.sim import cases
 from leaps_mj.sim.arena import Layout
@@ -185,8 +184,37 @@ def training_starts(
 
 def canonical(program: Program) -> Program:
     """The program as its printed text reads back: what ``best.prog`` will hold, so the fitness
-    of a candidate is the fitness of the file written for it."""
-    return parse(to_text(program))
+    of a candidate is the fitness of the file written for it. Equal to ``parse(to_text(p))``,
+    source lines included, for every program ``parse`` accepts (a test holds them equal),
+    without the text: a search canonicalises tens of thousands of candidates."""
+    body, _ = _canonical_block(program.body, 1)
+    return Program(body)
+
+
+def _rounded(value: float) -> float:
+    return float(fmt_param(value))
+
+
+def _canonical_block(body: tuple[Stmt, ...], line: int) -> tuple[tuple[Stmt, ...], int]:
+    """The block printed from ``line`` on: its statements, and the line after it."""
+    out: list[Stmt] = []
+    for s in body:
+        if type(s) is Action:
+            out.append(Action(s.kind, _rounded(s.param), line))
+            line += 1
+            continue
+        cond = Cond(s.cond.kind, _rounded(s.cond.threshold), s.cond.nots)
+        if type(s) is While:
+            inner, end = _canonical_block(s.body, line + 1)
+            out.append(While(cond, inner, line))
+        else:
+            then, end = _canonical_block(s.then, line + 1)
+            orelse = None
+            if s.orelse is not None:
+                orelse, end = _canonical_block(s.orelse, end + 1)
+            out.append(If(cond, then, orelse, line))
+        line = end + 1  # the closing brace's line
+    return tuple(out), line
 
 
 # --- workers -------------------------------------------------------------------------------------

@@ -245,7 +245,44 @@ def _same(
     """For each edit of ``base``: (base, the starts where its program runs as ``base`` did),
     from ``covs``, base's coverage (None: the pool's)."""
     covs = pool.coverage(base) if covs is None else covs
-    return [(base, np.array([unchanged(e, c) for c in covs], bool)) for e in edits]
+    return [(base, mask) for mask in unchanged_masks(edits, covs)]
+
+
+def unchanged_masks(edits: list[Edit], covs: list[Coverage]) -> list[np.ndarray]:
+    """:func:`unchanged` of each edit on each of the episodes ``covs`` (one bool array per
+    edit), by array comparisons over the episodes: thousands of edits meet the same few blocks,
+    and one Python call per (edit, episode) would cost about what running the episode does."""
+    ok = np.array([c.end != EndReason.EVAL_BUDGET for c in covs], bool)
+    evals = np.array([c.evals for c in covs])
+    blocks_at: dict = {}
+    records: dict = {}
+    out = []
+    for kind, where, what in edits:
+        if kind == "guard":
+            if where not in blocks_at:
+                seen = [c.blocks.get(where) for c in covs]
+                empty = (0, [np.inf] * 4, [-np.inf] * 4)
+                rows = [s if s is not None else empty for s in seen]
+                blocks_at[where] = (
+                    np.array([s is None for s in seen], bool),
+                    np.array([r[0] for r in rows]),
+                    np.array([r[1] for r in rows], float).reshape(-1, 4),
+                    np.array([r[2] for r in rows], float).reshape(-1, 4),
+                )
+            never, entries, lo, hi = blocks_at[where]
+            k = COVERAGE_KINDS.index(what.kind)
+            held = hi[:, k] >= what.threshold if what.nots % 2 else lo[:, k] < what.threshold
+            out.append(ok & (never | ((evals + entries <= MAX_EVALS) & ~held)))
+            continue
+        assert kind in ("if", "while"), kind
+        key = (kind, where, what)
+        if key not in records:
+            table = "ifs" if kind == "if" else "whiles"
+            slot = (1 if what == "then" else 0) if kind == "if" else (1 if what == "body" else 0)
+            recs = [getattr(c, table).get(where) for c in covs]
+            records[key] = np.array([r is None or not r[slot] for r in recs], bool)
+        out.append(ok & records[key])
+    return out
 
 
 def carried(cov: Coverage, edit: Edit, program: Program) -> Coverage:

@@ -178,3 +178,28 @@ def test_eval_reports_clear_and_blocked_starts_and_one_corner():
     assert s.blocked_success == pytest.approx(np.mean([e.success for e in blocked]))
     with pytest.raises(ValueError, match="not a corner"):
         evaluate(prog, EvalConfig(per_corner=2, goals=[(0.5, 0.9)]))
+
+
+def _with_lines(body) -> list:
+    from leaps_mj.dsl.ast import walk
+
+    return [(type(s).__name__, s.line) for s in walk(body)]
+
+
+def test_canonical_is_the_printed_text_read_back_lines_included():
+    from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
+    from leaps_mj.search.fitness import canonical
+    from leaps_mj.search.refine import RefineConfig, insertions, prunings
+
+    rng = np.random.default_rng(4)
+    sampler = ProgramSampler(SamplerConfig())
+    programs = [sampler.sample(rng) for _ in range(300)]
+    grid = RefineConfig(max_tokens=200)
+    programs += insertions(programs[0], grid)[::7] + prunings(programs[1], grid)
+    programs += [parse("IF NEAR_GOAL 0.2 { } ELSE { }; WHILE NOT FACING_GOAL 0.5 DO { }")]
+    programs += [Program((Action(Tok.TURN, -0.0001), Action(Tok.MOVE, 0.12345)))]
+    for p in programs:
+        want = parse(to_text(p))
+        got = canonical(p)
+        assert got == want and to_text(got) == to_text(want)
+        assert _with_lines(got.body) == _with_lines(want.body)

@@ -77,8 +77,23 @@ class Program:
         return TokenSeq(np.asarray(ids, np.int64), np.asarray(params, np.float32))
 
     def __len__(self) -> int:
-        """Number of tokens in the token form."""
-        return int(len(self.to_tokens().ids))
+        """Number of tokens in the token form (counted, not emitted: a search asks it of every
+        candidate)."""
+        return _count_block(self.body)
+
+
+def _count_block(body: tuple[Stmt, ...]) -> int:
+    n = 0
+    for s in body:
+        if isinstance(s, Action):
+            n += 1
+        elif isinstance(s, While):  # WHILE NOT* c DO ... END
+            n += 4 + s.cond.nots + _count_block(s.body)
+        else:  # IF NOT* c ... [ELSE ...] END
+            n += 3 + s.cond.nots + _count_block(s.then)
+            if s.orelse is not None:
+                n += 1 + _count_block(s.orelse)
+    return n
 
 
 def _emit_cond(cond: Cond, ids: list[int], params: list[float]) -> None:

@@ -337,6 +337,7 @@ class FitnessPool:
         self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # text -> per-start results
         self.tokens: dict[str, int] = {}
         self._coverage: dict[str, list] = {}
+        self._texts: dict[int, tuple[Program, str]] = {}
         self.evaluations = 0
         self.primitives = 0
         self._pool = None
@@ -383,18 +384,18 @@ class FitnessPool:
         """
         n = len(self.pairs) if n is None else min(n, len(self.pairs))
         same = list(same) if same is not None else [None] * len(programs)
-        bases = {to_text(b[0]): b[0] for b in same if b is not None}
+        bases = {self._text(b[0]): b[0] for b in same if b is not None}
         if bases:
             self.score(list(bases.values()), n)
-        texts = [to_text(p) for p in programs]
+        texts = [self._text(p) for p in programs]
         jobs: dict[str, tuple[Program, int, np.ndarray, str | None, np.ndarray | None]] = {}
         for t, p, b in zip(texts, programs, same, strict=True):
             have = len(self.runs[t][0]) if t in self.runs else 0
             if have < n and t not in jobs:
                 idx = np.arange(have, n)
                 base, copied = None, None
-                if b is not None and to_text(b[0]) != t:
-                    base, copied = to_text(b[0]), np.asarray(b[1][have:n], bool)
+                if b is not None and self._text(b[0]) != t:
+                    base, copied = self._text(b[0]), np.asarray(b[1][have:n], bool)
                     idx = idx[~copied]
                 jobs[t] = (p, have, idx, base, copied)
                 self.tokens[t] = len(p)
@@ -413,6 +414,16 @@ class FitnessPool:
             old = self.runs.get(t, (np.empty(0), np.empty(0, bool)))
             self.runs[t] = (np.concatenate([old[0], rets]), np.concatenate([old[1], wins]))
         return [self._summary(t, n) for t in texts]
+
+    def _text(self, program: Program) -> str:
+        """``to_text(program)``, printed once per program object: a race asks for the same
+        candidates heat after heat."""
+        hit = self._texts.get(id(program))
+        if hit is None:
+            if len(self._texts) >= 20_000:  # a round's candidates; older ones are seldom asked
+                self._texts.clear()
+            hit = self._texts[id(program)] = (program, to_text(program))  # keeps the id taken
+        return hit[1]
 
     def coverage(self, program: Program, known: dict[int, object] | None = None) -> list:
         """Where ``program`` went on each training start (interpreter ``Coverage``s), for

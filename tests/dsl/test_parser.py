@@ -187,3 +187,9 @@ def test_lenient_parser_never_fails_on_token_soup(soup):
     # Whatever comes out is a valid program: the strict parser accepts its printed form.
     assert parse(to_text(r.program)) is not None
     assert 0 <= r.dropped <= len(ids)
+
+
+@given(programs)
+@settings(max_examples=200, deadline=None)
+def test_length_counts_the_token_form(p):
+    assert len(p) == len(p.to_tokens().ids)

@@ -723,21 +723,26 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+REFINE_ROUNDS, REFINE_CHAINS = 5, 4
+"""RefineConfig's defaults (a test holds them equal; the parser does not import the search)."""
+
+
 def _add_search(p: argparse.ArgumentParser) -> None:
     _add_search_args(p)
     p.add_argument(
         "--refine",
         type=_int_in(0, 100),
-        default=0,
+        default=REFINE_ROUNDS,
         metavar="ROUNDS",
         help="after CEM, prune its best and add up to ROUNDS rules by enumerated insertion, "
-        "along --chains chains (default 0: off)",
+        f"along --chains chains (default {REFINE_ROUNDS}; 0: CEM alone)",
     )
     p.add_argument(
         "--chains",
         type=_int_in(1, 16),
-        default=2,
-        help="with --refine: the first round's best structures each refined on (default 2)",
+        default=REFINE_CHAINS,
+        help="with --refine: the first round's best structures each refined on "
+        f"(default {REFINE_CHAINS})",
     )
 
 
@@ -889,8 +894,10 @@ def _search_config(args: argparse.Namespace, method: str):
             goals=goals,
             seed=args.seed,
             cem=cem_cfg,
+            # baselines have no refinement: they are compared with CEM at its budget
             refine=RefineConfig(
-                rounds=getattr(args, "refine", 0), chains=getattr(args, "chains", 2)
+                rounds=getattr(args, "refine", 0),
+                chains=getattr(args, "chains", REFINE_CHAINS),
             ),
             fitness=fit,
             method=method,

@@ -3,8 +3,9 @@
     .venv/bin/python scripts/compare.py --goal 1,1 --seed 0 --out runs/compare_11
     .venv/bin/python scripts/compare.py --goal all --seed 0 --out runs/compare_all
 
-Runs, into OUT/<method>/: `leaps-mj search` (CEM from the shipped meta-controller), and the
-baselines `cem-prior`, `random`, `hill-climb` at the same program-episode budget, the neural
+Runs, into OUT/<method>/: `leaps-mj search` as a user runs it (CEM from the shipped
+meta-controller, then the refinement), the same with `--refine 0` (CEM alone), and the
+baselines `cem-prior`, `random`, `hill-climb` at CEM's program-episode budget, the neural
 PPO policy on primitives (the shipped one, or --train-neural to train one here), and the
 meta-controller alone (its own program for each held-out start, no search). A method whose
 result.json is there already is not run again, so an interrupted comparison resumes. Prints the
@@ -21,7 +22,7 @@ from pathlib import Path
 from leaps_mj.atomic import write_text
 from leaps_mj.cli import main as leaps_mj
 
-METHODS = ("cem-meta", "cem-prior", "random", "hill-climb")
+METHODS = ("search", "cem-meta", "cem-prior", "random", "hill-climb")
 
 
 def _run(out: Path, argv: list[str]) -> dict:
@@ -85,7 +86,7 @@ def _row(name: str, doc: dict, mc_primitives: int | None) -> dict:
         "primitives": doc.get("primitives") or doc.get("env_primitives") or doc.get("env_steps"),
         "seconds": doc.get("seconds"),
     }
-    if name == "cem-meta" and mc_primitives:
+    if name in ("search", "cem-meta") and mc_primitives:
         row["primitives"] = (row["primitives"] or 0) + mc_primitives  # its training counts too
     if name == "meta-controller alone":
         row["tokens"] = doc["lengths"]["mean_tokens"]
@@ -143,8 +144,10 @@ def main() -> int:
     docs = {}
     for m in METHODS:
         d = out / m
-        if m == "cem-meta":
+        if m == "search":
             argv = ["search", "--out", str(d), *common]
+        elif m == "cem-meta":
+            argv = ["search", "--refine", "0", "--out", str(d), *common]
         else:
             argv = ["baseline", m, "--out", str(d), *common, "--no-video"]
         docs[m] = _run(d, argv)

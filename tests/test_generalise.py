@@ -111,6 +111,7 @@ def test_search_trains_on_layouts_from_streams_the_suite_never_uses(tmp_path):
     args = ["search", "--goal", "all", "--train-on", "layouts", "--out", str(out), "--no-ppo"]
     tiny = ["--iterations", "1", "--population", "6", "--polish-evals", "0", "--no-video"]
     tiny += ["--train-per-corner", "3", "--heldout-per-corner", "2", "--no-progress"]
+    tiny += ["--refine", "0"]
     assert main([*args, *tiny, "--workers", "1"]) == 0
     doc = json.loads((out / "result.json").read_text())
     assert doc["config"]["fitness"]["train_on"] == "layouts"
@@ -133,6 +134,7 @@ def test_a_search_in_a_variant_records_it_and_its_eval_command_reproduces(files,
     args = ["search", "--goal", "0,1", "--arena", str(arena), "--out", str(out), "--no-ppo"]
     tiny = ["--iterations", "1", "--population", "6", "--polish-evals", "0", "--no-video"]
     tiny += ["--train-per-corner", "3", "--heldout-per-corner", "6", "--no-progress"]
+    tiny += ["--refine", "0"]
     assert main([*args, *tiny, "--workers", "1"]) == 0
     doc = json.loads((out / "result.json").read_text())
     assert doc["config"]["arena"]["name"] == "extra block"

@@ -14,6 +14,7 @@ from leaps_mj.dsl.simplify import simplify
 from leaps_mj.search.cem import CEMConfig
 from leaps_mj.search.evaluate import EvalConfig, corner_starts
 from leaps_mj.search.fitness import FitnessConfig
+from leaps_mj.search.refine import RefineConfig
 from leaps_mj.search.search import SearchConfig, SearchResult, length, run_search
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import rollout
@@ -33,6 +34,8 @@ class DemoConfig:
     heldout_per_corner: int = 250
     """Unseen starts per corner each found program is judged on."""
     cem: CEMConfig = field(default_factory=CEMConfig)
+    refine: RefineConfig = field(default_factory=lambda: RefineConfig(rounds=0))
+    """Off: five refined searches do not fit the demo's ~5 minutes yet."""
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     workers: int = 0
     """Processes per search (0: one per core)."""
@@ -47,6 +50,7 @@ class DemoConfig:
             goals=tuple(corners),
             seed=self.seed,
             cem=self.cem,
+            refine=self.refine,
             fitness=replace(self.fitness, seed=self.seed),
             heldout_per_corner=self.heldout_per_corner,
             workers=self.workers,
@@ -156,6 +160,7 @@ def figure_panels(results: dict[str, SearchResult], cfg: DemoConfig) -> list[tup
 def rows_json(rows: list[DemoRow], cfg: DemoConfig) -> dict[str, Any]:
     doc = asdict(cfg)
     doc["arena"] = cfg.arena.to_dict() if cfg.arena is not None else None
+    doc["refine"] = cfg.refine.to_dict()
     return {"schema_version": 1, "config": doc, "searches": [asdict(r) for r in rows]}
 
 

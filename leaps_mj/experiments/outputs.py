@@ -56,6 +56,8 @@ def write_search(
             + (
                 f"--refine {cfg.refine.rounds} --chains {cfg.refine.chains} "
                 if cfg.refine.rounds
+                else "--refine 0 "  # refinement is on by default
+                if who.split()[0] == "search"
                 else ""
             )
             + f"({cfg.fitness.mode} mode)\n"

@@ -354,6 +354,7 @@ def _cem(c: dict, tmp: Path) -> dict:
     from leaps_mj.search.evaluate import EvalConfig, evaluate
     from leaps_mj.search.fitness import FitnessConfig
     from leaps_mj.search.ppo import load_meta_controller
+    from leaps_mj.search.refine import RefineConfig
     from leaps_mj.search.search import SearchConfig, length, run_search
     from leaps_mj.sim.env import ArenaEnv
     from leaps_mj.sim.rollout import rollout
@@ -370,6 +371,7 @@ def _cem(c: dict, tmp: Path) -> dict:
         goals=goals,
         seed=c["seed"],
         cem=CEMConfig(iterations=c["iterations"]),
+        refine=RefineConfig(rounds=0),  # the sweep measures latent search: CEM alone
         fitness=FitnessConfig(
             seed=c["seed"], per_corner=c["train_per_corner"], physics=c["physics"]
         ),

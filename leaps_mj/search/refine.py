@@ -14,9 +14,10 @@ Two things make the stage less dependent on the program CEM hands it. First the 
 pruned: cut to the shortest that removing rules reaches with a fitness within a tolerance of it,
 because CEM's bests often carry rules that barely pay (a guard that never holds, a turn that
 helps a few starts), and a greedy stage cannot take them out once the rules that would pay need
-their place. Then the rounds run along two chains that part after the first round, each started
-by the best first rule of its own structure: which rule a greedy search keeps first decides
-where it can go, and the best first rule is often not the one that leads furthest.
+their place. Then the rounds run along several chains (four by default) that part after the
+first round, each started by the best first rule of its own structure: which rule a greedy
+search keeps first decides where it can go, and the best first rule is often not the one that
+leads furthest.
 
 It scores on its own, larger set of training starts (``per_corner``): with 64 a corner, picking
 the best of ~2,000 listed candidates picked programs that won 98% of those starts and 86% of
@@ -45,7 +46,7 @@ from leaps_mj.search.mutate import blocks, set_block
 class RefineConfig:
     """The rule grid, the race and the rounds."""
 
-    rounds: int = 0
+    rounds: int = 5
     """Rounds of insertion at most (each adds one rule); 0 turns the stage off."""
     per_corner: int = 256
     """Training starts per corner this stage scores on (the first 64 are CEM's)."""
@@ -73,7 +74,7 @@ class RefineConfig:
     """Programs the pruning keeps of each step, the fittest first (it steps breadth-first
     through removals; on few training starts many tie within the tolerance and the steps grow
     combinatorially: 12-54 a step for the shipped VAE's 64-token programs on 256 starts)."""
-    chains: int = 2
+    chains: int = 4
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program
     any chain ends on is returned. Which rule a greedy search keeps first decides where it can

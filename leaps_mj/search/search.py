@@ -47,8 +47,9 @@ class SearchConfig:
     cem: CEMConfig = field(default_factory=CEMConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
-    """After CEM (and the polish): enumerated rule insertions on more training starts; off
-    unless ``refine.rounds`` > 0."""
+    """After the method (and the polish): enumerated rule insertions on more training starts
+    (5 rounds on 4 chains by default; ``RefineConfig(rounds=0)`` leaves the method's program,
+    as ``leaps-mj baseline`` and ``search --refine 0`` do)."""
     method: str = "cem"
     """One of METHODS; every method meets the same training starts, budget and yardstick."""
     budget: int | None = None

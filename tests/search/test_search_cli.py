@@ -19,6 +19,8 @@ TINY = [
     "4",
     "--heldout-per-corner",
     "20",
+    "--refine",
+    "0",  # a test below runs the refinement at a tiny size of its own
     "--no-progress",
 ]
 
@@ -271,3 +273,10 @@ def test_kinematic_physics_finds_mujocos_program_and_is_checked_on_mujoco(tmp_pa
     assert check["fitness"] == pytest.approx(kin["best"]["fitness"]["fitness"], abs=1e-5)
     assert muj["best_mujoco_fitness"] is None
     assert "--physics mujoco" in (tmp_path / "m" / "best.prog").read_text().splitlines()[0]
+
+
+def test_the_parsers_refinement_defaults_are_the_configs():
+    from leaps_mj.cli import REFINE_CHAINS, REFINE_ROUNDS
+    from leaps_mj.search.refine import RefineConfig
+
+    assert (RefineConfig.rounds, RefineConfig.chains) == (REFINE_ROUNDS, REFINE_CHAINS)

@@ -71,7 +71,8 @@ def test_wheel_contains_the_arena_and_runs_an_episode(tmp_path):
     # The demo's first search, on a tiny budget, from the wheel's own weights.
     out = tmp_path / "search"
     search = [sys.executable, "-m", "leaps_mj.cli", "search", "--goal", "1,1", "--seed", "0"]
-    tiny = ["--budget", "30", "--heldout-per-corner", "2", "--no-video", "--no-progress"]
+    tiny = ["--budget", "30", "--refine", "0", "--heldout-per-corner", "2", "--no-video"]
+    tiny += ["--no-progress"]
     r = subprocess.run(
         [*search, *tiny, "--out", str(out)], cwd=tmp_path, env=env, capture_output=True, text=True
     )

@@ -26,6 +26,7 @@ import numpy as np
 from leaps_mj.dsl.ast import Action, If, Program, Stmt, While
 from leaps_mj.dsl.interpreter import InterpreterConfig
 from leaps_mj.dsl.tokens import Tok
+from leaps_mj.sim import kinematic
 from leaps_mj.sim.env import MOVE_MAX, TURN_MAX, ArenaEnv
 from leaps_mj.sim.kinematic import geometry
 
@@ -258,39 +259,9 @@ def _measure(kind, x, y, yaw, gx, gy, boxes, s):
     return max(min(x - s[_XMIN], s[_XMAX] - x, y - s[_YMIN], s[_YMAX] - y), 0.0)
 
 
-@numba.njit(cache=True)
-def _box_contact_time(px, py, vx, vy, cx, cy, hx, hy, r):
-    tmin, tmax = 0.0, _INF
-    for axis in range(2):
-        if axis == 0:
-            p, v, c, e = px, vx, cx, hx + r
-        else:
-            p, v, c, e = py, vy, cy, hy + r
-        if v == 0.0:
-            if abs(p - c) > e:
-                return _INF
-            continue
-        t1, t2 = (c - e - p) / v, (c + e - p) / v
-        if t1 > t2:
-            t1, t2 = t2, t1
-        if t1 > tmin:
-            tmin = t1
-        if t2 < tmax:
-            tmax = t2
-        if tmin > tmax:
-            return _INF
-    qx, qy = px + tmin * vx, py + tmin * vy
-    if abs(qx - cx) <= hx or abs(qy - cy) <= hy:
-        return tmin
-    fx = px - (cx + math.copysign(hx, qx - cx))
-    fy = py - (cy + math.copysign(hy, qy - cy))
-    a = vx * vx + vy * vy
-    half_b = fx * vx + fy * vy
-    disc = half_b * half_b - a * (fx * fx + fy * fy - r * r)
-    if disc < 0.0:
-        return _INF
-    t = (-half_b - math.sqrt(disc)) / a
-    return t if tmin <= t <= tmax else _INF
+# The ray against a grown box is kinematic.py's own function, compiled (it takes the box as a
+# tuple, which numba reads as well as Python does).
+_box_contact_time = numba.njit(cache=True)(kinematic._box_contact_time)
 
 
 @numba.njit(cache=True)
@@ -350,9 +321,8 @@ def _free_steps(x, y, sx, sy, boxes, s):
     elif sy > 0.0 and y <= yhi and (yhi - y) / sy < t:
         t = (yhi - y) / sy
     for b in range(boxes.shape[0]):
-        tb = _box_contact_time(
-            x, y, sx, sy, boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3], s[_R]
-        )
+        box = (boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3])
+        tb = _box_contact_time(x, y, sx, sy, box, s[_R])
         if tb < t:
             t = tb
     return t

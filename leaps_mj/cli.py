@@ -714,9 +714,9 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
         "--physics",
         choices=("kinematic", "mujoco"),
         default="kinematic",
-        help="how candidates run: the arena's substep rules in closed form (kinematic, ~6x "
-        "faster, the default) or MuJoCo; the best program and the held-out judgement always "
-        "run on MuJoCo",
+        help="how candidates run: the arena's substep rules in closed form, compiled "
+        "(kinematic, the default; hundreds of times faster) or MuJoCo; the best program and "
+        "the held-out judgement always run on MuJoCo",
     )
     p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
     p.add_argument("--no-video", action="store_true", help="skip best.mp4 and best.rrd")

@@ -56,8 +56,10 @@ class FitnessConfig:
     """Seeds the training starts."""
     physics: str = "kinematic"
     """``kinematic``: candidates run by the arena's substep rules in closed form
-    (:mod:`leaps_mj.sim.kinematic`, ~6x faster; episodes agree with MuJoCo's to ~1e-6 in
-    return); ``mujoco``: by MuJoCo itself. The best program is scored by MuJoCo either way."""
+    (:mod:`leaps_mj.sim.kinematic`; episodes agree with MuJoCo's to ~1e-6 in return), compiled
+    (:mod:`leaps_mj.sim.compiled`, ~300x faster than MuJoCo on bench_env's episodes; episodes
+    whose coverage a refinement asks for run in Python); ``mujoco``: by MuJoCo itself. The best
+    program is scored by MuJoCo either way."""
     train_on: str = "corners"
     """Where training episodes come from: ``corners`` (the arena's goal corners), ``goals``
     (goal points anywhere in the free space) or ``layouts`` (every generalisation case in turn:

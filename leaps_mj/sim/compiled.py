@@ -84,11 +84,9 @@ def compile_program(program: Program) -> Code:
                     rows[jump][4] = len(rows)
 
     block(program.body)
-    cols = list(zip(*rows, strict=True)) if rows else [(), (), (), (), ()]
-    ints = [np.array(c, dtype=np.int64) for c in (cols[_R], cols[_XLO], cols[_XHI], cols[_YHI])]
-    return Code(
-        ints[_R], ints[_XLO], ints[_XHI], np.array(cols[_YLO], dtype=np.float64), ints[_YLO], slots
-    )
+    op, arg, nots, value, target = zip(*rows, strict=True) if rows else ((),) * 5
+    i64 = lambda c: np.array(c, dtype=np.int64)  # noqa: E731
+    return Code(i64(op), i64(arg), i64(nots), np.array(value, dtype=np.float64), i64(target), slots)
 
 
 class Arena(NamedTuple):

@@ -82,17 +82,24 @@ class Program:
         return _count_block(self.body)
 
 
+def own_tokens(s: Stmt) -> int:
+    """Tokens of a statement itself, its blocks' statements not counted: an action 1,
+    ``WHILE NOT* c DO ... END`` 4 + NOTs, ``IF NOT* c ... [ELSE ...] END`` 3 + NOTs (+1 ELSE)."""
+    if isinstance(s, Action):
+        return 1
+    if isinstance(s, While):
+        return 4 + s.cond.nots
+    return 3 + s.cond.nots + (s.orelse is not None)
+
+
 def _count_block(body: tuple[Stmt, ...]) -> int:
     n = 0
     for s in body:
-        if isinstance(s, Action):
-            n += 1
-        elif isinstance(s, While):  # WHILE NOT* c DO ... END
-            n += 4 + s.cond.nots + _count_block(s.body)
-        else:  # IF NOT* c ... [ELSE ...] END
-            n += 3 + s.cond.nots + _count_block(s.then)
-            if s.orelse is not None:
-                n += 1 + _count_block(s.orelse)
+        n += own_tokens(s)
+        if isinstance(s, While):
+            n += _count_block(s.body)
+        elif isinstance(s, If):
+            n += _count_block(s.then) + _count_block(s.orelse or ())
     return n
 
 

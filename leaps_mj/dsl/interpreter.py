@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
 
-from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
+from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While, own_tokens
 from leaps_mj.dsl.tokens import PARAM_RANGES, Tok
 
 
@@ -293,15 +293,6 @@ class _CoverRun(_Run):
                     self.because.pop()
 
 
-def _own_tokens(s: Stmt) -> int:
-    if isinstance(s, Action):
-        return 1
-    extra = (
-        3 if isinstance(s, While) else 2 + (s.orelse is not None)
-    )  # WHILE DO END / IF [ELSE] END
-    return extra + s.cond.nots + 1
-
-
 def run_program(program: Program, world: World, cfg: InterpreterConfig | None = None) -> RunResult:
     """Runs ``program`` on ``world`` until the program, the budget or the episode ends."""
     cfg = cfg or InterpreterConfig()
@@ -315,7 +306,7 @@ def run_program(program: Program, world: World, cfg: InterpreterConfig | None = 
         steps=r.steps,
         steps_in_control=r.in_control,
         steps_outside=r.steps - r.in_control,
-        tokens_used=sum(_own_tokens(s) for s in r.reached.values()),
+        tokens_used=sum(own_tokens(s) for s in r.reached.values()),
         condition_evals=r.evals,
         passes=r.passes,
         end=end,

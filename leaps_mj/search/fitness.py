@@ -241,10 +241,9 @@ def _init_worker(
     envs = {v: ArenaEnv(obs_mode="vector", arena=v.arena() if v else None) for v in set(arenas)}
     worlds = compiled = None
     if physics == "kinematic":
-        from leaps_mj.sim.compiled import arena_of, warm_up
+        from leaps_mj.sim.compiled import arena_of
         from leaps_mj.sim.kinematic import KinematicWorld
 
-        warm_up()  # loads the machine code once (a fork inherits it loaded)
         made = {v: KinematicWorld(e) for v, e in envs.items()}
         worlds = [made[v] for v in arenas]
         # Episodes whose coverage is not asked for run compiled, grouped by arena.

@@ -218,26 +218,9 @@ def unchanged(edit: Edit, cov: Coverage) -> bool:
     """Whether the program ``edit`` makes runs exactly as the program it edits did on the
     episode whose coverage is ``cov``: a rule whose condition held at no entry of its block, an
     IF whose dropped branch never ran, a WHILE that never looped (or always looped once, when
-    its body is kept). Conservative where the evaluation budget could tell them apart."""
-    if cov.end == EndReason.EVAL_BUDGET:
-        return False
-    kind, where, what = edit
-    if kind == "guard":
-        seen = cov.blocks.get(where)
-        if seen is None:
-            return True
-        entries, lo, hi = seen
-        if cov.evals + entries > MAX_EVALS:
-            return False
-        k = COVERAGE_KINDS.index(what.kind)
-        held = hi[k] >= what.threshold if what.nots % 2 else lo[k] < what.threshold
-        return not held
-    if kind == "if":
-        rec = cov.ifs.get(where)
-        return rec is None or rec[1 if what == "then" else 0] == 0
-    assert kind == "while", kind
-    rec = cov.whiles.get(where)
-    return rec is None or not rec[1 if what == "body" else 0]
+    its body is kept). Conservative where the evaluation budget could tell them apart. (One
+    episode of :func:`unchanged_masks`.)"""
+    return bool(unchanged_masks([edit], [cov])[0][0])
 
 
 def _same(
@@ -250,9 +233,10 @@ def _same(
 
 
 def unchanged_masks(edits: list[Edit], covs: list[Coverage]) -> list[np.ndarray]:
-    """:func:`unchanged` of each edit on each of the episodes ``covs`` (one bool array per
-    edit), by array comparisons over the episodes: thousands of edits meet the same few blocks,
-    and one Python call per (edit, episode) would cost about what running the episode does."""
+    """On which of the episodes ``covs`` each edit runs exactly as before (:func:`unchanged`'s
+    rule; one bool array per edit), by array comparisons over the episodes: thousands of edits
+    meet the same few blocks, and one Python call per (edit, episode) would cost about what
+    running the episode does."""
     ok = np.array([c.end != EndReason.EVAL_BUDGET for c in covs], bool)
     evals = np.array([c.evals for c in covs])
     blocks_at: dict = {}

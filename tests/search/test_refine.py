@@ -32,7 +32,6 @@ from leaps_mj.search.refine import (
     replacements,
     structure,
     unchanged,
-    unchanged_masks,
 )
 from leaps_mj.search.search import SearchConfig, result_json, run_search
 from leaps_mj.sim.arena import load_arena
@@ -339,16 +338,3 @@ def test_copied_episodes_score_as_if_run_and_are_not_run():
         assert pool.score(cands, same=same) == fresh.score(cands)
         copied = sum(int(m.sum()) for _, m in same)
         assert copied > 0 and pool.evaluations - before == fresh.evaluations - copied
-
-
-def test_unchanged_masks_are_unchanged_on_every_episode():
-    fit = FitnessConfig(per_corner=6, seed=2)
-    pairs = training_starts(LAYOUT, LAYOUT.goals, fit)
-    base = canonical(parse((EXAMPLES / "two_rules.prog").read_text()))
-    edits = [e for _, e in insertion_edits(base, WIDE) + pruning_edits(base, WIDE)]
-    with FitnessPool(pairs, fit, workers=1) as pool:
-        covs = pool.coverage(base)
-    masks = unchanged_masks(edits, covs)
-    want = [[unchanged(e, c) for c in covs] for e in edits]
-    assert [m.tolist() for m in masks] == want
-    assert 0 < sum(map(sum, want)) < len(edits) * len(covs)  # both answers occur

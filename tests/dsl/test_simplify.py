@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -83,8 +84,11 @@ def test_folds_and_drops_change_no_step_and_merges_keep_poses(p, start):
     # Free space: the same final pose, and every pose of the simplified run occurs in the original.
     assert math.isclose(w0.x, w1.x, abs_tol=1e-9) and math.isclose(w0.y, w1.y, abs_tol=1e-9)
     assert math.isclose(math.cos(w0.theta), math.cos(w1.theta), abs_tol=1e-9)
-    originals = {(round(x, 9), round(y, 9)) for x, y, _ in w0.poses}
-    assert all((round(x, 9), round(y, 9)) in originals for x, y, _ in w1.poses)
+    # (within 1e-9: a merged step's sum differs from the steps' in the last bits, so rounding
+    # both to 9 decimals could put them either side of a boundary)
+    originals = np.array([(x, y) for x, y, _ in w0.poses])
+    for x, y, _ in w1.poses:
+        assert np.abs(originals - (x, y)).max(axis=1).min() <= 1e-9, (x, y)
     if not (set(result.applied) & {MERGE_MOVE, MERGE_TURN}):
         assert w0.poses == w1.poses and r0.steps == r1.steps  # folds and drops: the same steps
 

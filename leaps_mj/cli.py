@@ -723,7 +723,7 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-REFINE_ROUNDS, REFINE_CHAINS = 5, 4
+REFINE_ROUNDS, REFINE_CHAINS, REFINE_STARTS = 5, 2, 2
 """RefineConfig's defaults (a test holds them equal; the parser does not import the search)."""
 
 
@@ -743,6 +743,13 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         default=REFINE_CHAINS,
         help="with --refine: the first round's best structures each refined on "
         f"(default {REFINE_CHAINS})",
+    )
+    p.add_argument(
+        "--starts",
+        type=_int_in(1, 16),
+        default=REFINE_STARTS,
+        help="with --refine: programs refined, the fittest end kept: CEM's best and the best of "
+        f"STARTS-1 more first-iteration populations (default {REFINE_STARTS})",
     )
 
 
@@ -898,6 +905,7 @@ def _search_config(args: argparse.Namespace, method: str):
             refine=RefineConfig(
                 rounds=getattr(args, "refine", 0),
                 chains=getattr(args, "chains", REFINE_CHAINS),
+                starts=getattr(args, "starts", REFINE_STARTS),
             ),
             fitness=fit,
             method=method,
@@ -963,11 +971,15 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 
     def on_refine(rec) -> None:
         if bar is not None:
-            bar.set_description(f"refine {rec.round + 1}/{cfg.refine.rounds} chain {rec.chain + 1}")
+            start = f"start {rec.origin + 1}/{cfg.refine.starts} " if cfg.refine.starts > 1 else ""
+            bar.set_description(
+                f"refine {start}{rec.round + 1}/{cfg.refine.rounds} chain {rec.chain + 1}"
+            )
             bar.set_postfix(best=f"{rec.best:.2f}", candidates=rec.candidates)
         else:
             print(
-                f"# refine round {rec.round + 1} (chain {rec.chain + 1}): {rec.candidates} "
+                f"# refine start {rec.origin + 1}, round {rec.round + 1} (chain {rec.chain + 1}): "
+                f"{rec.candidates} "
                 f"candidates, fitness "
                 f"{rec.best:.2f}{'' if rec.accepted else ' (no better: stop)'}",
                 file=sys.stderr,
@@ -1031,6 +1043,14 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
         r = result.refined
         chains = len({x.chain for x in r.rounds})
         rounds = len({(x.chain, x.round) for x in r.rounds if x.round > 0}) + 1
+        if len(result.refinements) > 1:
+            ends = ", ".join(f"{x.best.score.fitness:.2f}" for x in result.refinements)
+            print(
+                f"refined {len(result.refinements)} programs (CEM's best first, then "
+                f"first-iteration bests), fitness at the end {ends}: "
+                + ("CEM's best" if r.origin == 0 else f"start {r.origin + 1}")
+                + " kept"
+            )
         print(
             f"refinement: {rounds} rounds on {chains} chains, {r.evaluations} program episodes on "
             f"{r.starts} training starts, fitness {r.start.score.fitness:.2f} -> "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -77,8 +78,12 @@ class Program:
         return TokenSeq(np.asarray(ids, np.int64), np.asarray(params, np.float32))
 
     def __len__(self) -> int:
-        """Number of tokens in the token form (counted, not emitted: a search asks it of every
-        candidate)."""
+        """Number of tokens in the token form (counted once, not emitted: a search asks it of
+        every candidate, more than once)."""
+        return self._tokens
+
+    @functools.cached_property
+    def _tokens(self) -> int:  # not a field: equality and hashing ignore it
         return _count_block(self.body)
 
 
@@ -92,15 +97,30 @@ def own_tokens(s: Stmt) -> int:
     return 3 + s.cond.nots + (s.orelse is not None)
 
 
-def _count_block(body: tuple[Stmt, ...]) -> int:
-    n = 0
-    for s in body:
-        n += own_tokens(s)
-        if isinstance(s, While):
-            n += _count_block(s.body)
-        elif isinstance(s, If):
-            n += _count_block(s.then) + _count_block(s.orelse or ())
+_COUNTS: dict[int, tuple[Stmt, int]] = {}
+"""Each compound statement's token count by the object's id (held, so the id is not reused
+while the entry lives): edits share every statement off the edited path with their program."""
+
+
+def _count_stmt(s: Stmt) -> int:
+    if type(s) is Action:
+        return 1
+    hit = _COUNTS.get(id(s))
+    if hit is not None:
+        return hit[1]
+    n = own_tokens(s)
+    if isinstance(s, While):
+        n += _count_block(s.body)
+    else:
+        n += _count_block(s.then) + _count_block(s.orelse or ())
+    if len(_COUNTS) >= 100_000:
+        _COUNTS.clear()
+    _COUNTS[id(s)] = (s, n)
     return n
+
+
+def _count_block(body: tuple[Stmt, ...]) -> int:
+    return sum([_count_stmt(s) for s in body])
 
 
 def _emit_cond(cond: Cond, ids: list[int], params: list[float]) -> None:

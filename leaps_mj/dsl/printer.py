@@ -47,21 +47,37 @@ def to_text(program: Program) -> str:
     return "\n".join(out)
 
 
-def _line(body: tuple[Stmt, ...]) -> str:
-    parts = []
-    for s in body:
-        if isinstance(s, Action):
-            parts.append(stmt_head(s))
-            continue
+_LINES: dict[int, tuple[Stmt, str]] = {}
+"""Each statement's one-line text by the statement object's id (the object is held, so its id
+is not reused while the entry lives). Edits share every statement off the edited path with the
+program they edit, so printing thousands of candidates of one program costs their new
+statements only."""
+_LINES_MAX = 100_000
+
+
+def _stmt_line(s: Stmt) -> str:
+    hit = _LINES.get(id(s))
+    if hit is not None:
+        return hit[1]
+    if isinstance(s, Action):
+        text = stmt_head(s)
+    else:
         inner = _line(s.body if isinstance(s, While) else s.then)
         text = f"{stmt_head(s)} {{ {inner} }}" if inner else f"{stmt_head(s)} {{ }}"
         if isinstance(s, If) and s.orelse is not None:
             other = _line(s.orelse)
             text += f" ELSE {{ {other} }}" if other else " ELSE { }"
-        parts.append(text)
-    return "; ".join(parts)
+    if len(_LINES) >= _LINES_MAX:
+        _LINES.clear()
+    _LINES[id(s)] = (s, text)
+    return text
+
+
+def _line(body: tuple[Stmt, ...]) -> str:
+    return "; ".join([_stmt_line(s) for s in body])
 
 
 def to_line(program: Program) -> str:
-    """The canonical form on one line, statements separated by "; " (``parse`` reads it back)."""
+    """The canonical form on one line, statements separated by "; " (``parse`` reads it back);
+    injective, like :func:`to_text`."""
     return _line(program.body)

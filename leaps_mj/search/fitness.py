@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -14,7 +15,7 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
 from leaps_mj.dsl.interpreter import MODES
-from leaps_mj.dsl.printer import fmt_param, to_text
+from leaps_mj.dsl.printer import fmt_param, to_line
 from leaps_mj.search.evaluate import is_blocked
 from leaps_mj.sim import cases
 from leaps_mj.sim.arena import Layout
@@ -193,7 +194,10 @@ def canonical(program: Program) -> Program:
     return Program(body)
 
 
+@functools.lru_cache(maxsize=1 << 16)
 def _rounded(value: float) -> float:
+    """The value as printed and read back (cached: a race's candidates share their parameters;
+    exact, as -0.0 and 0.0, the one pair of equal keys, both print as 0.000)."""
     return float(fmt_param(value))
 
 
@@ -335,7 +339,7 @@ class FitnessPool:
         self.arenas = list(arenas) if arenas is not None else [None] * len(self.pairs)
         self.cfg = cfg
         self.workers = max(1, workers or (os.cpu_count() or 1))
-        self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # text -> per-start results
+        self.runs: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # line -> per-start results
         self.tokens: dict[str, int] = {}
         self._coverage: dict[str, list] = {}
         self._texts: dict[int, tuple[Program, str]] = {}
@@ -417,13 +421,13 @@ class FitnessPool:
         return [self._summary(t, n) for t in texts]
 
     def _text(self, program: Program) -> str:
-        """``to_text(program)``, printed once per program object: a race asks for the same
-        candidates heat after heat."""
+        """The program's key, its one-line text (``to_line``), printed once per program object:
+        a race asks for the same candidates heat after heat."""
         hit = self._texts.get(id(program))
         if hit is None:
             if len(self._texts) >= 20_000:  # a round's candidates; older ones are seldom asked
                 self._texts.clear()
-            hit = self._texts[id(program)] = (program, to_text(program))  # keeps the id taken
+            hit = self._texts[id(program)] = (program, to_line(program))  # keeps the id taken
         return hit[1]
 
     def coverage(self, program: Program, known: dict[int, object] | None = None) -> list:
@@ -431,7 +435,7 @@ class FitnessPool:
         telling which edits of it could change which episodes. ``known``: start index ->
         coverage already known (e.g. carried over from the program it was edited from); the
         other episodes are run again to record it, and counted."""
-        text = to_text(program)
+        text = self._text(program)
         if text in self._coverage:
             return self._coverage[text]
         known = known or {}

@@ -52,7 +52,14 @@ def set_block(body: tuple[Stmt, ...], path: Path, new: tuple[Stmt, ...]) -> tupl
     (i, branch), rest = path[0], path[1:]
     s = body[i]
     inner = set_block(getattr(s, branch), rest, new)
-    return (*body[:i], replace(s, **{branch: inner}), *body[i + 1 :])
+    # built directly (dataclasses.replace is generic and slow; a race builds thousands)
+    if branch == "body":
+        edited = While(s.cond, inner, s.line)
+    elif branch == "then":
+        edited = If(s.cond, inner, s.orelse, s.line)
+    else:
+        edited = If(s.cond, s.then, inner, s.line)
+    return (*body[:i], edited, *body[i + 1 :])
 
 
 class Mutator:

@@ -10,14 +10,17 @@ step lengths). The candidates are screened on a prefix of the training starts, t
 scored on all of them, the best few have their parameters tuned (the polish, CMA-ES), and the
 best of those replaces the program if it beats it. Rounds repeat until one finds nothing better.
 
-Two things make the stage less dependent on the program CEM hands it. First the program is
+Three things make the stage less dependent on the program CEM hands it. First the program is
 pruned: cut to the shortest that removing rules reaches with a fitness within a tolerance of it,
 because CEM's bests often carry rules that barely pay (a guard that never holds, a turn that
 helps a few starts), and a greedy stage cannot take them out once the rules that would pay need
-their place. Then the rounds run along several chains (four by default) that part after the
+their place. Then the rounds run along several chains (two by default) that part after the
 first round, each started by the best first rule of its own structure: which rule a greedy
 search keeps first decides where it can go, and the best first rule is often not the one that
-leads furthest.
+leads furthest. And the stage refines more than one program (``starts``, two by default): CEM's
+best and the best of a fresh population of CEM's first iteration, keeping the fittest end. A
+converged CEM best often leaves the rounds on a structure they cannot leave, while a rougher
+program of another structure, refined, ends well above it.
 
 It scores on its own, larger set of training starts (``per_corner``): with 64 a corner, picking
 the best of ~2,000 listed candidates picked programs that won 98% of those starts and 86% of
@@ -35,7 +38,7 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
 from leaps_mj.dsl.interpreter import COVERAGE_KINDS, Coverage, EndReason, InterpreterConfig
-from leaps_mj.dsl.printer import to_line
+from leaps_mj.dsl.printer import fmt_param, to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
 from leaps_mj.search.fitness import FitnessPool, canonical
@@ -74,7 +77,13 @@ class RefineConfig:
     """Programs the pruning keeps of each step, the fittest first (it steps breadth-first
     through removals; on few training starts many tie within the tolerance and the steps grow
     combinatorially: 12-54 a step for the shipped VAE's 64-token programs on 256 starts)."""
-    chains: int = 4
+    starts: int = 2
+    """Programs the stage refines, each on its own, the fittest end kept: CEM's best and the
+    best of ``starts - 1`` further populations of CEM's first iteration (around the same warm
+    start, each from its own random stream). What the stage is handed decides more than its
+    settings: from CEM's converged best the rounds often stall on a structure they cannot
+    leave, while a rougher program of another structure refines further."""
+    chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program
     any chain ends on is returned. Which rule a greedy search keeps first decides where it can
@@ -104,6 +113,7 @@ class RefineConfig:
             and all(n >= 0 and k >= 1 for n, k in self.race)
             and all(a[0] <= b[0] and a[1] >= b[1] for a, b in pairwise(self.race)),
             "polish_top": self.polish_top >= 1,
+            "starts": self.starts >= 1,
             "chains": self.chains >= 1,
             "prune_beam": self.prune_beam >= 1,
             "polish_evals": self.polish_evals >= 0,
@@ -120,12 +130,17 @@ class RefineConfig:
 
     def rules(self) -> tuple[list[Cond], list[tuple[Action, ...]]]:
         """The grid: guards and leaves (a turn, a step, a turn and a step, two turns and a step)."""
-        conds = [Cond(k, t, n) for k, ts in self.thresholds.items() for t in ts for n in (0, 1)]
-        T = [Action(Tok.TURN, a) for a in self.turns]
-        M = [Action(Tok.MOVE, m) for m in self.moves]
+        v = _printed
+        conds = [Cond(k, v(t), n) for k, ts in self.thresholds.items() for t in ts for n in (0, 1)]
+        T = [Action(Tok.TURN, v(a)) for a in self.turns]
+        M = [Action(Tok.MOVE, v(m)) for m in self.moves]
         leaves = [(t,) for t in T] + [(m,) for m in M]
         leaves += [(t, m) for t in T for m in M] + [(t, t, m) for t in T for m in M]
         return conds, leaves
+
+
+def _printed(value: float) -> float:
+    return float(fmt_param(value))
 
 
 Edit = tuple
@@ -136,27 +151,34 @@ cannot differ: ``("guard", block path, cond)`` (a rule at the top of that block)
 
 
 def _distinct_edits(
-    made: Iterable[tuple[tuple, Edit]], cfg: RefineConfig, exclude: str = ""
+    made: Iterable[tuple[tuple, Edit]], cfg: RefineConfig, exclude: Program | None = None
 ) -> list[tuple[Program, Edit]]:
-    """The programs of ``made`` (bodies with their edits) within the token limit, canonical,
-    first of each text kept."""
+    """The programs of ``made`` (bodies with their edits) within the token limit, first of
+    each text kept. The bodies are edits of a canonical program by the grid's (printed) values,
+    so they are canonical but for their source lines, which are not renumbered: thousands of
+    candidates are made a round and few are kept (:func:`refine` renumbers what it returns).
+    (Their one-line texts cost their new statements only: see ``to_line``.)"""
     out: dict[str, tuple[Program, Edit]] = {}
     for body, edit in made:
-        p = canonical(Program(body))
+        p = Program(body)
         if len(p) <= cfg.max_tokens:
             out.setdefault(to_line(p), (p, edit))
-    out.pop(exclude, None)
+    if exclude is not None:
+        out.pop(to_line(exclude), None)
     return list(out.values())
 
 
-def _distinct(bodies: Iterable[tuple], cfg: RefineConfig, exclude: str = "") -> list[Program]:
-    """The programs of ``bodies`` within the token limit, canonical, first of each text kept."""
+def _distinct(
+    bodies: Iterable[tuple], cfg: RefineConfig, exclude: Program | None = None
+) -> list[Program]:
+    """The programs of ``bodies`` within the token limit, first of each text kept."""
     return [p for p, _ in _distinct_edits(((b, None) for b in bodies), cfg, exclude)]
 
 
 def insertion_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, Edit]]:
     """:func:`insertions`, each with its edit."""
     conds, leaves = cfg.rules()
+    program = canonical(program)
     return _distinct_edits(
         (
             (set_block(program.body, path, (If(c, leaf, block),)), ("guard", path, c))
@@ -177,10 +199,11 @@ def replacements(program: Program, cfg: RefineConfig) -> list[Program]:
     """Every program with one block replaced by one leaf of the grid (distinct, canonical, in
     order; the program itself excluded)."""
     _, leaves = cfg.rules()
+    program = canonical(program)
     bodies = (
         set_block(program.body, path, leaf) for path, _ in blocks(program.body) for leaf in leaves
     )
-    return _distinct(bodies, cfg, exclude=to_line(program))
+    return _distinct(bodies, cfg, exclude=program)
 
 
 def pruning_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, Edit]]:
@@ -189,6 +212,7 @@ def pruning_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, Ed
     def spliced(body: tuple, i: int, inner: tuple) -> tuple:
         return (*body[:i], *inner, *body[i + 1 :])
 
+    program = canonical(program)
     made = []
     for path, block in blocks(program.body):
         for i, s in enumerate(block):
@@ -202,7 +226,7 @@ def pruning_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, Ed
                 (set_block(program.body, path, spliced(block, i, inner)), (kind, (path, i), keep))
                 for kind, keep, inner in options
             ]
-    return _distinct_edits(made, cfg, exclude=to_line(program))
+    return _distinct_edits(made, cfg, exclude=program)
 
 
 def prunings(program: Program, cfg: RefineConfig) -> list[Program]:
@@ -273,6 +297,11 @@ def unchanged_masks(edits: list[Edit], covs: list[Coverage]) -> list[np.ndarray]
 def carried(cov: Coverage, edit: Edit, program: Program) -> Coverage:
     """The coverage of ``program`` pruned by ``edit`` on an episode that ``unchanged`` clears:
     the same run, its paths renumbered (the spliced statements take the removed one's place)."""
+    return _carrier(edit, program)(cov)
+
+
+def _carrier(edit: Edit, program: Program) -> Callable[[Coverage], Coverage]:
+    """:func:`carried` for one edit of one program, over many episodes."""
     kind, (at, i), keep = edit
     assert kind in ("if", "while"), kind
     stmt = dict(blocks(program.body))[at][i]
@@ -301,11 +330,14 @@ def carried(cov: Coverage, edit: Edit, program: Program) -> Coverage:
         nq = block(q)
         return None if nq is None else (nq, j)
 
-    out = Coverage(evals=cov.evals, end=cov.end)  # evals: an upper bound (some tests are gone)
-    out.blocks = {nq: v for q, v in cov.blocks.items() if (nq := block(q)) is not None}
-    out.ifs = {nk: list(v) for k, v in cov.ifs.items() if (nk := stmt_key(k)) is not None}
-    out.whiles = {nk: list(v) for k, v in cov.whiles.items() if (nk := stmt_key(k)) is not None}
-    return out
+    def carry(cov: Coverage) -> Coverage:
+        out = Coverage(evals=cov.evals, end=cov.end)  # evals: an upper bound (tests are gone)
+        out.blocks = {nq: v for q, v in cov.blocks.items() if (nq := block(q)) is not None}
+        out.ifs = {nk: list(v) for k, v in cov.ifs.items() if (nk := stmt_key(k)) is not None}
+        out.whiles = {nk: list(v) for k, v in cov.whiles.items() if (nk := stmt_key(k)) is not None}
+        return out
+
+    return carry
 
 
 def prune(start: Found, pool: FitnessPool, cfg: RefineConfig) -> Found:
@@ -333,7 +365,8 @@ def prune(start: Found, pool: FitnessPool, cfg: RefineConfig) -> Found:
             known = None
             if origin is not None:
                 parent, pcovs, edit, mask = origin
-                known = {int(k): carried(pcovs[k], edit, parent) for k in np.flatnonzero(mask)}
+                carry = _carrier(edit, parent)
+                known = {int(k): carry(pcovs[k]) for k in np.flatnonzero(mask)}
             covs = pool.coverage(f.program, known)
             sames = _same(pool, f.program, [e for _, e in made], covs)
             for (p, e), sm in zip(made, sames, strict=True):
@@ -373,6 +406,7 @@ class Round:
     evaluations: int  # program episodes of this stage so far
     seconds: float
     program: str  # the program after the round, one line
+    origin: int = 0  # which of the refined programs (RefineConfig.starts) it started from
 
 
 @dataclass
@@ -384,6 +418,7 @@ class RefineResult:
     starts: int = 0  # training starts its fitness is measured on
     evaluations: int = 0
     seconds: float = 0.0
+    origin: int = 0  # which of the refined programs it is (RefineConfig.starts; 0: CEM's best)
 
 
 def _race(
@@ -409,8 +444,8 @@ def _finalists(
     made = insertion_edits(cur.program, cfg)
     cands, edits = [p for p, _ in made], [e for _, e in made]
     if cfg.replace:  # a replacement changes its block wherever that runs: nothing to copy
-        listed = set(map(to_line, cands))
-        extra = [p for p in replacements(cur.program, cfg) if to_line(p) not in listed]
+        listed = set(cands)
+        extra = [p for p in replacements(cur.program, cfg) if p not in listed]
         cands, edits = cands + extra, edits + [None] * len(extra)
     if not cands:
         return 0, float("-inf"), []
@@ -445,14 +480,15 @@ def refine(
     cfg: RefineConfig,
     seed: int,
     on_round: Callable[[Round], None] | None = None,
+    origin: int = 0,
 ) -> RefineResult:
     """Adds rules to ``found.program`` while one makes it better on ``pool``'s starts, along
     ``cfg.chains`` chains that part after the first round; returns the best program any of them
-    ends on."""
+    ends on. ``origin`` labels the result and its rounds (see ``RefineConfig.starts``)."""
     t0 = time.perf_counter()
     e0 = pool.evaluations
     start = Found(found.program, None, pool.score([found.program])[0])
-    out = RefineResult(start=start, best=start, pruned=start, starts=len(pool.pairs))
+    out = RefineResult(start=start, best=start, pruned=start, starts=len(pool.pairs), origin=origin)
     if cfg.rounds == 0:
         return out
     base = out.pruned = prune(start, pool, cfg)
@@ -468,6 +504,7 @@ def refine(
             evaluations=pool.evaluations - e0,
             seconds=time.perf_counter() - t0,
             program=to_line(cur.program),
+            origin=origin,
         )
         out.rounds.append(rec)
         if on_round is not None:
@@ -497,6 +534,8 @@ def refine(
         ends.append(cur)
     # the start stays in: pruning may have cost up to its tolerance (first of equals: stable);
     # so does the pruned program, which may beat the start when no chain beat it
+    for f in (base, *ends):  # edits keep their parent's source lines: renumbered here
+        f.program = canonical(f.program)
     out.best = max([start, base, *ends], key=lambda f: f.score.fitness)
     out.evaluations = pool.evaluations - e0
     out.seconds = time.perf_counter() - t0

@@ -48,8 +48,8 @@ class SearchConfig:
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     """After the method (and the polish): enumerated rule insertions on more training starts
-    (5 rounds on 4 chains by default; ``RefineConfig(rounds=0)`` leaves the method's program,
-    as ``leaps-mj baseline`` and ``search --refine 0`` do)."""
+    (5 rounds on 2 chains from each of 2 programs by default; ``RefineConfig(rounds=0)`` leaves
+    the method's program, as ``leaps-mj baseline`` and ``search --refine 0`` do)."""
     method: str = "cem"
     """One of METHODS; every method meets the same training starts, budget and yardstick."""
     budget: int | None = None
@@ -119,7 +119,9 @@ class SearchResult:
     arenas: list = field(default_factory=list)
     """The arena variant of each training pair (None: the search's arena)."""
     refined: RefineResult | None = None
-    """The refinement stage, when it ran."""
+    """The refinement stage, when it ran: the fittest of ``refinements``."""
+    refinements: list[RefineResult] = field(default_factory=list)
+    """One per program refined (``RefineConfig.starts``; the first from CEM's best)."""
     polished: bool = False
     """Whether the polish changed CEM's best."""
     mujoco_score: ProgramScore | None = None
@@ -147,6 +149,7 @@ def _refine_json(r: RefineResult | None) -> dict | None:
         "pruned": {"line": to_line(r.pruned.program), "fitness": asdict(r.pruned.score)},
         "best": {"line": to_line(r.best.program), "fitness": asdict(r.best.score)},
         "improved": r.best is not r.start,
+        "origin": r.origin,
         "training_starts": r.starts,
         "rounds": [asdict(x) for x in r.rounds],
         "evaluations": r.evaluations,
@@ -226,10 +229,20 @@ def run_search(
             result = hill_climb(pool, HillClimbConfig(evaluations=budget), rng, None, on_iteration)
         final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
         polished = final is not result.best
-        refined = None
+        refined, refinements = None, []
         if rpool is not None:
-            refined = refine(final, rpool, cfg.refine, cfg.seed, on_refine)
-            if refined.best is not refined.start:
+            founds = [final]
+            if cfg.method == "cem":  # the best of further first iterations, own streams each
+                one = replace(cfg.cem, iterations=1, evaluations=None)
+                for k in range(1, cfg.refine.starts):
+                    rng_k = np.random.default_rng([cfg.seed, 2, k])
+                    founds.append(cem(decode, pool, init, one, rng_k).best)
+            refinements = [
+                refine(f, rpool, cfg.refine, cfg.seed, on_refine, origin=k)
+                for k, f in enumerate(founds)
+            ]
+            refined = max(refinements, key=lambda r: r.best.score.fitness)  # first of equals
+            if refined.origin > 0 or refined.best is not refined.start:
                 final = refined.best
         pools = [p for p in (pool, rpool) if p is not None]
         evaluations = sum(p.evaluations for p in pools)
@@ -252,6 +265,7 @@ def run_search(
         seconds=time.perf_counter() - t0,
         sources=sources or {},
         refined=refined,
+        refinements=refinements,
         polished=polished,
         mujoco_score=mujoco_score,
     )
@@ -306,6 +320,16 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
         "cem_best": program_json(r.cem.best.program, r.cem.best.score, r.cem.best.z),
         "polished": r.polished,
         "refine": _refine_json(r.refined),
+        "refine_starts": [
+            {
+                "origin": x.origin,
+                "start": {"line": to_line(x.start.program), "fitness": asdict(x.start.score)},
+                "best": {"line": to_line(x.best.program), "fitness": asdict(x.best.score)},
+                "evaluations": x.evaluations,
+                "seconds": x.seconds,
+            }
+            for x in r.refinements
+        ],
         "iterations": [asdict(i) for i in r.cem.iterations],
         "evaluations": r.evaluations,
         "distinct_programs": r.distinct,

@@ -6,6 +6,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 from leaps_mj.dsl.ast import Cond, If, walk
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.parser import parse
-from leaps_mj.dsl.printer import to_line, to_text
+from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
 from leaps_mj.search.evaluate import evaluate
@@ -140,8 +141,8 @@ def test_tuning_on_a_prefix_runs_the_tuned_programs_on_it_alone():
     with FitnessPool(pairs, fit, workers=1) as pool:
         found = Found(SEEKER, None, pool.score([SEEKER])[0])
         tuned = polish(found, pool, CEMConfig(polish_evals=40, polish_sigma=0.3), seed=0, n=2)
-        assert len(pool.runs[to_text(SEEKER)][0]) == 4
-        others = [r for t, (r, _) in pool.runs.items() if t != to_text(SEEKER)]
+        assert len(pool.runs[to_line(SEEKER)][0]) == 4
+        others = [r for t, (r, _) in pool.runs.items() if t != to_line(SEEKER)]
         assert others and all(len(r) == 2 for r in others)
         assert tuned is not found  # it found better parameters; scored on those 2 starts:
         assert tuned.score == pool.score([tuned.program], 2)[0]
@@ -198,6 +199,47 @@ def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program(
     if block["improved"]:
         assert doc["best"]["line"] == block["best"]["line"]
         assert r.heldout_before_polish is not r.heldout  # CEM's own best, judged alike
+
+
+def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
+    from leaps_mj.search.cem import cem
+    from leaps_mj.search.fitness import training_episodes
+
+    vae = load_vae()
+    cfg = SearchConfig(
+        goals=((0.0, 1.0),),
+        seed=3,
+        fitness=FitnessConfig(per_corner=4),
+        cem=CEMConfig(iterations=2, population=4),
+        budget=200,
+        heldout_per_corner=0,
+        workers=1,
+        refine=replace(TINY, rounds=1, starts=3),
+    )
+    r = run_search(vae, cfg)
+    assert [x.origin for x in r.refinements] == [0, 1, 2]
+    assert r.refinements[0].start.program == r.cem.best.program
+    # the others start from the best of one population around the same (prior) mean, each
+    # drawn from its own stream
+    pairs, _ = training_episodes(LAYOUT, cfg.goals, cfg.fitness)
+    with FitnessPool(pairs, cfg.fitness, workers=1) as pool:
+        for k in (1, 2):
+            one = replace(cfg.cem, iterations=1)
+            rng = np.random.default_rng([cfg.seed, 2, k])
+            got = cem(vae.decode, pool, np.zeros(vae.config.latent_dim), one, rng).best
+            assert r.refinements[k].start.program == got.program
+    ends = [x.best.score.fitness for x in r.refinements]
+    assert r.refined is r.refinements[int(np.argmax(ends))]
+    if r.refined.origin > 0 or r.refined.best is not r.refined.start:
+        assert r.final is r.refined.best
+    else:  # CEM's best, unbeaten
+        assert r.final is r.cem.best
+    assert all(x.origin == k for k, res in enumerate(r.refinements) for x in res.rounds)
+    doc = json.loads(json.dumps(result_json(r)))
+    assert [x["origin"] for x in doc["refine_starts"]] == [0, 1, 2]
+    assert doc["refine"]["origin"] == r.refined.origin
+    if r.refined.origin > 0:
+        assert doc["best"]["line"] == to_line(r.refined.best.program)
 
 
 def test_every_rule_can_be_pruned_to_either_branch():

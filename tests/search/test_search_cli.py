@@ -240,16 +240,22 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     import leaps_mj.search.refine as refine_mod
     from tests.search.test_refine import TINY
 
-    def tiny(rounds, chains):  # the CLI sets these; the tiny grid and race are the unit tests'
-        return replace(TINY, rounds=rounds, chains=chains)
+    def tiny(rounds, chains, starts):  # the CLI sets these; the grid and race are the unit tests'
+        return replace(TINY, rounds=rounds, chains=chains, starts=starts)
 
     monkeypatch.setattr(refine_mod, "RefineConfig", tiny)
-    doc = _search(tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1", "--chains", "3")
+    doc = _search(
+        tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1", "--chains", "3", "--starts", "2"
+    )
     out, err = capsys.readouterr()
     assert "refinement: 1 rounds on " in out and f"on {TINY.per_corner} training starts" in out
-    assert "# refine round 1 (chain 1):" in err
-    assert "--refine 1 --chains 3 " in (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
+    assert "refined 2 programs" in out
+    assert "# refine start 1, round 1 (chain 1):" in err
+    assert "# refine start 2, round 1 (chain 1):" in err
+    header = (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
+    assert "--refine 1 --chains 3 --starts 2 " in header
     assert doc["config"]["refine"]["rounds"] == 1 and doc["config"]["refine"]["chains"] == 3
+    assert [x["origin"] for x in doc["refine_starts"]] == [0, 1]
     # one round: each chain's record is the shared first round
     assert {x["round"] for x in doc["refine"]["rounds"]} == {0}
     assert 1 <= len(doc["refine"]["rounds"]) <= 3
@@ -276,7 +282,11 @@ def test_kinematic_physics_finds_mujocos_program_and_is_checked_on_mujoco(tmp_pa
 
 
 def test_the_parsers_refinement_defaults_are_the_configs():
-    from leaps_mj.cli import REFINE_CHAINS, REFINE_ROUNDS
+    from leaps_mj.cli import REFINE_CHAINS, REFINE_ROUNDS, REFINE_STARTS
     from leaps_mj.search.refine import RefineConfig
 
-    assert (RefineConfig.rounds, RefineConfig.chains) == (REFINE_ROUNDS, REFINE_CHAINS)
+    assert (RefineConfig.rounds, RefineConfig.chains, RefineConfig.starts) == (
+        REFINE_ROUNDS,
+        REFINE_CHAINS,
+        REFINE_STARTS,
+    )

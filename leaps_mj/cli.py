@@ -1095,6 +1095,14 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--train-per-corner", type=_int_in(1, 100_000), default=None, help="training starts (64)"
     )
+    p.add_argument(
+        "--refine",
+        type=_int_in(0, 100),
+        default=REFINE_ROUNDS,
+        metavar="ROUNDS",
+        help=f"refinement rounds after each CEM search, as in search (default {REFINE_ROUNDS}; "
+        "0: CEM alone, ~30 s for the five searches instead of ~4.5 minutes)",
+    )
     p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
     p.add_argument(
         "--train", action="store_true", help="first train a small VAE and meta-controller"
@@ -1139,6 +1147,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         cfg = replace(cfg, cem=replace(cfg.cem, population=args.population))
     if args.train_per_corner is not None:
         cfg = replace(cfg, fitness=replace(cfg.fitness, per_corner=args.train_per_corner))
+    cfg = replace(cfg, refine=replace(cfg.refine, rounds=args.refine))
     progress = not args.no_progress
     if args.train:
         print(f"== training a small VAE and meta-controller in {out / 'train'}", flush=True)
@@ -1156,8 +1165,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     searches = cfg.searches((args.arena or BASE).layout.goals)
     print(
         f"== {len(searches)} searches, seed {cfg.seed}: {cfg.corner_budget} program episodes for "
-        f"each corner, {cfg.all_budget} for all four; each found program judged on "
-        f"{cfg.heldout_per_corner} unseen starts per corner",
+        f"each corner, {cfg.all_budget} for all four"
+        + (
+            f", then up to {cfg.refine.rounds} rounds of refinement ({cfg.refine.starts} programs, "
+            f"{cfg.refine.chains} chains each)"
+            if cfg.refine.rounds
+            else " (CEM alone)"
+        )
+        + f"; each found program judged on {cfg.heldout_per_corner} unseen starts per corner",
         flush=True,
     )
     bar = None
@@ -1176,10 +1191,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             bar.update(1)
             bar.set_postfix(best=f"{rec.best_fitness:.2f}")
 
+    def on_refine(rec) -> None:
+        if bar is not None:
+            bar.set_description(
+                f"refine {rec.origin + 1}/{cfg.refine.starts}, round {rec.round + 1}, "
+                f"chain {rec.chain + 1}"
+            )
+            bar.set_postfix(best=f"{rec.best:.2f}", candidates=rec.candidates)
+
     def write(path, result) -> None:
         write_search(path, result, "demo", video=cfg.video)
 
-    rows, results = run_demo(vae, mc, out, cfg, sources, write, on_search, on_iteration)
+    rows, results = run_demo(vae, mc, out, cfg, sources, write, on_search, on_iteration, on_refine)
     if bar is not None:
         bar.close()
     for r in rows:

@@ -17,12 +17,14 @@ SEARCHES = ["corner_0_0", "corner_0_1", "corner_1_0", "corner_1_1", "all_corners
 def test_demo_on_a_tiny_budget(tmp_path, capsys):
     out = tmp_path / "demo"
     tiny = ["--corner-budget", "100", "--all-budget", "200", "--iterations", "1"]
-    tiny += ["--population", "8", "--train-per-corner", "8"]
+    tiny += ["--population", "8", "--train-per-corner", "8", "--refine", "0"]
     argv = ["demo", "--out", str(out), *tiny, "--heldout-per-corner", "3", "--no-progress"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "held-out: 3 unseen starts per searched corner" in printed
+    assert "(CEM alone)" in printed
     doc = json.loads((out / "demo.json").read_text())
+    assert doc["config"]["refine"]["rounds"] == 0
     assert [s["name"] for s in doc["searches"]] == SEARCHES
     for name in SEARCHES:
         folder = out / name
@@ -45,3 +47,20 @@ def test_demo_on_a_tiny_budget(tmp_path, capsys):
         assert im.size[0] > 2 * im.size[1] * 0.8  # two arenas side by side
     with Image.open(out / "all_corners" / "cem.png") as im:
         im.verify()
+
+
+def test_the_demo_refines_as_search_does_unless_told_not_to(tmp_path, monkeypatch):
+    """Without --refine the demo's searches refine with the search's own defaults."""
+    import leaps_mj.experiments.demo as demo
+    from leaps_mj.search.refine import RefineConfig
+
+    seen = []
+
+    def stop(vae, mc, out, cfg, *args, **kwargs):
+        seen.append(cfg)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(demo, "run_demo", stop)
+    for extra, want in (([], RefineConfig()), (["--refine", "0"], RefineConfig(rounds=0))):
+        assert main(["demo", "--out", str(tmp_path / "o"), "--no-progress", *extra]) == 130
+        assert seen[-1].refine == want

@@ -34,8 +34,9 @@ class DemoConfig:
     heldout_per_corner: int = 250
     """Unseen starts per corner each found program is judged on."""
     cem: CEMConfig = field(default_factory=CEMConfig)
-    refine: RefineConfig = field(default_factory=lambda: RefineConfig(rounds=0))
-    """Off: five refined searches do not fit the demo's ~5 minutes yet."""
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    """The search's refinement, as ``search`` runs it (five refined searches take ~4.5 minutes on
+    2 cores; ``RefineConfig(rounds=0)``: CEM alone, ~30 s)."""
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     workers: int = 0
     """Processes per search (0: one per core)."""
@@ -95,6 +96,7 @@ def run_demo(
     write: Callable[[Path, SearchResult], None],
     on_search: Callable[[str, SearchConfig], None] | None = None,
     on_iteration: Callable | None = None,
+    on_refine: Callable | None = None,
 ) -> tuple[list[DemoRow], dict[str, SearchResult]]:
     """Runs the demo's searches; ``write(dir, result)`` stores each one's outputs."""
     corners = (cfg.arena or BASE).layout.goals
@@ -103,7 +105,7 @@ def run_demo(
         if on_search is not None:
             on_search(name, scfg)
         t0 = time.perf_counter()
-        result = run_search(vae, scfg, meta_controller, on_iteration, None, sources)
+        result = run_search(vae, scfg, meta_controller, on_iteration, None, sources, on_refine)
         write(out / name, result)
         results[name] = result
         overall = result.heldout.overall()

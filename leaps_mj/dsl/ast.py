@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -78,13 +77,30 @@ class Program:
         return TokenSeq(np.asarray(ids, np.int64), np.asarray(params, np.float32))
 
     def __len__(self) -> int:
-        """Number of tokens in the token form (counted once, not emitted: a search asks it of
-        every candidate, more than once)."""
-        return self._tokens
-
-    @functools.cached_property
-    def _tokens(self) -> int:  # not a field: equality and hashing ignore it
+        """Number of tokens in the token form (counted, not emitted: a search asks it of every
+        candidate; each compound statement's count is remembered, see :class:`StmtMemo`)."""
         return _count_block(self.body)
+
+
+class StmtMemo:
+    """Values computed once per statement object, by its id: the object is held, so its id is
+    not reused while the entry lives; cleared when full. Edits share every statement off the
+    edited path with the program they edit, so a value of thousands of candidates of one
+    program costs their new statements only."""
+
+    def __init__(self, limit: int = 100_000):
+        self._values: dict[int, tuple[Stmt, object]] = {}
+        self._limit = limit
+
+    def get(self, s: Stmt):
+        hit = self._values.get(id(s))
+        return None if hit is None else hit[1]
+
+    def put(self, s: Stmt, value):
+        if len(self._values) >= self._limit:
+            self._values.clear()
+        self._values[id(s)] = (s, value)
+        return value
 
 
 def own_tokens(s: Stmt) -> int:
@@ -97,26 +113,21 @@ def own_tokens(s: Stmt) -> int:
     return 3 + s.cond.nots + (s.orelse is not None)
 
 
-_COUNTS: dict[int, tuple[Stmt, int]] = {}
-"""Each compound statement's token count by the object's id (held, so the id is not reused
-while the entry lives): edits share every statement off the edited path with their program."""
+_COUNTS = StmtMemo()  # each compound statement's token count
 
 
 def _count_stmt(s: Stmt) -> int:
     if type(s) is Action:
         return 1
-    hit = _COUNTS.get(id(s))
+    hit = _COUNTS.get(s)
     if hit is not None:
-        return hit[1]
+        return hit
     n = own_tokens(s)
     if isinstance(s, While):
         n += _count_block(s.body)
     else:
         n += _count_block(s.then) + _count_block(s.orelse or ())
-    if len(_COUNTS) >= 100_000:
-        _COUNTS.clear()
-    _COUNTS[id(s)] = (s, n)
-    return n
+    return _COUNTS.put(s, n)
 
 
 def _count_block(body: tuple[Stmt, ...]) -> int:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
+from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, StmtMemo, While
 
 INDENT = "  "
 
@@ -47,18 +47,13 @@ def to_text(program: Program) -> str:
     return "\n".join(out)
 
 
-_LINES: dict[int, tuple[Stmt, str]] = {}
-"""Each statement's one-line text by the statement object's id (the object is held, so its id
-is not reused while the entry lives). Edits share every statement off the edited path with the
-program they edit, so printing thousands of candidates of one program costs their new
-statements only."""
-_LINES_MAX = 100_000
+_LINES = StmtMemo()  # each statement's one-line text
 
 
 def _stmt_line(s: Stmt) -> str:
-    hit = _LINES.get(id(s))
+    hit = _LINES.get(s)
     if hit is not None:
-        return hit[1]
+        return hit
     if isinstance(s, Action):
         text = stmt_head(s)
     else:
@@ -67,10 +62,7 @@ def _stmt_line(s: Stmt) -> str:
         if isinstance(s, If) and s.orelse is not None:
             other = _line(s.orelse)
             text += f" ELSE {{ {other} }}" if other else " ELSE { }"
-    if len(_LINES) >= _LINES_MAX:
-        _LINES.clear()
-    _LINES[id(s)] = (s, text)
-    return text
+    return _LINES.put(s, text)
 
 
 def _line(body: tuple[Stmt, ...]) -> str:

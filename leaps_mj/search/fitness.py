@@ -195,8 +195,8 @@ def canonical(program: Program) -> Program:
 
 
 @functools.lru_cache(maxsize=1 << 16)
-def _rounded(value: float) -> float:
-    """The value as printed and read back (cached: a race's candidates share their parameters;
+def printed_value(value: float) -> float:
+    """A parameter as printed and read back (cached: a race's candidates share their parameters;
     exact, as -0.0 and 0.0, the one pair of equal keys, both print as 0.000)."""
     return float(fmt_param(value))
 
@@ -206,10 +206,10 @@ def _canonical_block(body: tuple[Stmt, ...], line: int) -> tuple[tuple[Stmt, ...
     out: list[Stmt] = []
     for s in body:
         if type(s) is Action:
-            out.append(Action(s.kind, _rounded(s.param), line))
+            out.append(Action(s.kind, printed_value(s.param), line))
             line += 1
             continue
-        cond = Cond(s.cond.kind, _rounded(s.cond.threshold), s.cond.nots)
+        cond = Cond(s.cond.kind, printed_value(s.cond.threshold), s.cond.nots)
         if type(s) is While:
             inner, end = _canonical_block(s.body, line + 1)
             out.append(While(cond, inner, line))

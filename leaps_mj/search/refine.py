@@ -38,10 +38,10 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
 from leaps_mj.dsl.interpreter import COVERAGE_KINDS, Coverage, EndReason, InterpreterConfig
-from leaps_mj.dsl.printer import fmt_param, to_line
+from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
-from leaps_mj.search.fitness import FitnessPool, canonical
+from leaps_mj.search.fitness import FitnessPool, canonical, printed_value
 from leaps_mj.search.mutate import blocks, set_block
 
 
@@ -130,17 +130,13 @@ class RefineConfig:
 
     def rules(self) -> tuple[list[Cond], list[tuple[Action, ...]]]:
         """The grid: guards and leaves (a turn, a step, a turn and a step, two turns and a step)."""
-        v = _printed
+        v = printed_value
         conds = [Cond(k, v(t), n) for k, ts in self.thresholds.items() for t in ts for n in (0, 1)]
         T = [Action(Tok.TURN, v(a)) for a in self.turns]
         M = [Action(Tok.MOVE, v(m)) for m in self.moves]
         leaves = [(t,) for t in T] + [(m,) for m in M]
         leaves += [(t, m) for t in T for m in M] + [(t, t, m) for t in T for m in M]
         return conds, leaves
-
-
-def _printed(value: float) -> float:
-    return float(fmt_param(value))
 
 
 Edit = tuple

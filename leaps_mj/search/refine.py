@@ -73,10 +73,12 @@ class RefineConfig:
     replaced by one of its branches, a WHILE by its body or nothing) with a fitness within this
     of the start's: a rule that barely pays blocks the rules that would (negative: no
     pruning)."""
-    prune_beam: int = 64
+    prune_beam: int = 8
     """Programs the pruning keeps of each step, the fittest first (it steps breadth-first
-    through removals; on few training starts many tie within the tolerance and the steps grow
-    combinatorially: 12-54 a step for the shipped VAE's 64-token programs on 256 starts)."""
+    through removals; many tie within the tolerance and the steps grow combinatorially: 12-54
+    a step for the shipped VAE's 64-token programs on 256 starts). From the shipped weights 8
+    reaches the same pruned programs as 64 on the four corners and on all of them, in a sixth
+    of the time (a rough start: 2.6 s against 17.5 s)."""
     starts: int = 2
     """Programs the stage refines, each on its own, the fittest end kept: CEM's best and the
     best of ``starts - 1`` further populations of CEM's first iteration (around the same warm

@@ -6,9 +6,11 @@ latent samples almost never contain and that a random edit almost never makes wh
 stage does not sample edits: it lists them. Every block B of the program (its body and each
 branch) is guarded in turn by every rule of a small grid, ``IF c {leaf} ELSE {B}``, where c is a
 condition (either sign, a few thresholds) and the leaf one to three actions (a few turns and
-step lengths). The candidates are screened on a prefix of the training starts, the best are
-scored on all of them, the best few have their parameters tuned (the polish, CMA-ES), and the
-best of those replaces the program if it beats it. Rounds repeat until one finds nothing better.
+step lengths); beside them, the program with any one of its actions taken out (CEM's programs
+carry blind steps that no rule guards and no insertion removes). The candidates are screened
+on a prefix of the training starts, the best are scored on all of them, the best few have
+their parameters tuned (the polish, CMA-ES), and the best of those replaces the program if it
+beats it. Rounds repeat until one finds nothing better.
 
 Three things make the stage less dependent on the program CEM hands it. First the program is
 pruned: cut to the shortest that removing rules reaches with a fitness within a tolerance of it,
@@ -90,6 +92,12 @@ class RefineConfig:
     structures, each better than the start) are each refined on, greedily, and the best program
     any chain ends on is returned. Which rule a greedy search keeps first decides where it can
     go, and the best first rule is often not the one that leads furthest."""
+    drop: bool = True
+    """Also list every program one action shorter (an action taken out of a block that keeps
+    another statement), beside the insertions: CEM's programs carry actions no rule guards
+    (a blind step after a loop), and no insertion takes one out. From the shipped weights it
+    raised (1, 0) from 94.2% to 97.9% held-out and left the other seed-0 corners within 2
+    points; a few dozen candidates a round."""
     replace: bool = False
     """Also list every block replaced by every leaf of the grid (an edit of a rule's action, or
     a rule removed with what it guarded), beside the insertions."""
@@ -144,8 +152,9 @@ class RefineConfig:
 Edit = tuple
 """What made a candidate from its program, for telling from the program's coverage where it
 cannot differ: ``("guard", block path, cond)`` (a rule at the top of that block),
-``("if", (block path, i), "then" | "orelse")`` (that IF replaced by a branch) or
-``("while", (block path, i), "body" | "")`` (that WHILE replaced by its body or by nothing)."""
+``("if", (block path, i), "then" | "orelse")`` (that IF replaced by a branch),
+``("while", (block path, i), "body" | "")`` (that WHILE replaced by its body or by nothing) or
+``("drop", block path, i)`` (that block's i-th statement, an action, taken out)."""
 
 
 def _distinct_edits(
@@ -191,6 +200,21 @@ def insertion_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, 
 def insertions(program: Program, cfg: RefineConfig) -> list[Program]:
     """Every program one guarded rule away from ``program`` (distinct, canonical, in order)."""
     return [p for p, _ in insertion_edits(program, cfg)]
+
+
+def deletion_edits(program: Program, cfg: RefineConfig) -> list[tuple[Program, Edit]]:
+    """Every program one action shorter than ``program``: an action taken out of a block that
+    keeps at least one statement (distinct, canonical but for source lines, in order), each
+    with its edit."""
+    program = canonical(program)
+    made = [
+        (set_block(program.body, path, (*block[:i], *block[i + 1 :])), ("drop", path, i))
+        for path, block in blocks(program.body)
+        if len(block) > 1
+        for i, s in enumerate(block)
+        if isinstance(s, Action)
+    ]
+    return _distinct_edits(made, cfg, exclude=program)
 
 
 def replacements(program: Program, cfg: RefineConfig) -> list[Program]:
@@ -240,8 +264,8 @@ def unchanged(edit: Edit, cov: Coverage) -> bool:
     """Whether the program ``edit`` makes runs exactly as the program it edits did on the
     episode whose coverage is ``cov``: a rule whose condition held at no entry of its block, an
     IF whose dropped branch never ran, a WHILE that never looped (or always looped once, when
-    its body is kept). Conservative where the evaluation budget could tell them apart. (One
-    episode of :func:`unchanged_masks`.)"""
+    its body is kept), an action dropped from a block that never ran. Conservative where the
+    evaluation budget could tell them apart. (One episode of :func:`unchanged_masks`.)"""
     return bool(unchanged_masks([edit], [cov])[0][0])
 
 
@@ -265,7 +289,7 @@ def unchanged_masks(edits: list[Edit], covs: list[Coverage]) -> list[np.ndarray]
     records: dict = {}
     out = []
     for kind, where, what in edits:
-        if kind == "guard":
+        if kind in ("guard", "drop"):
             if where not in blocks_at:
                 seen = [c.blocks.get(where) for c in covs]
                 empty = (0, [np.inf] * 4, [-np.inf] * 4)
@@ -277,6 +301,9 @@ def unchanged_masks(edits: list[Edit], covs: list[Coverage]) -> list[np.ndarray]
                     np.array([r[2] for r in rows], float).reshape(-1, 4),
                 )
             never, entries, lo, hi = blocks_at[where]
+            if kind == "drop":
+                out.append(ok & never)
+                continue
             k = COVERAGE_KINDS.index(what.kind)
             held = hi[:, k] >= what.threshold if what.nots % 2 else lo[:, k] < what.threshold
             out.append(ok & (never | ((evals + entries <= MAX_EVALS) & ~held)))
@@ -440,6 +467,8 @@ def _finalists(
     structures until ``structures`` are there, tuned and untuned) scored on all starts, best
     first (first of equals: stable)."""
     made = insertion_edits(cur.program, cfg)
+    if cfg.drop:  # shorter than the program, so never one of its insertions
+        made += deletion_edits(cur.program, cfg)
     cands, edits = [p for p, _ in made], [e for _, e in made]
     if cfg.replace:  # a replacement changes its block wherever that runs: nothing to copy
         listed = set(cands)

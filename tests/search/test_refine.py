@@ -24,6 +24,7 @@ from leaps_mj.search.refine import (
     _race,
     _same,
     carried,
+    deletion_edits,
     insertion_edits,
     insertions,
     prune,
@@ -83,6 +84,36 @@ def test_every_block_is_replaced_by_every_leaf_of_the_grid():
     assert parse("IF NOT FACING_GOAL 0.506 { TURN -0.584 } ELSE { MOVE 0.06 }") in cands
     short = replacements(SEEKER, RefineConfig(max_tokens=1, turns=(1.0,), moves=(0.06,)))
     assert sorted(to_line(p) for p in short) == ["MOVE 0.060", "TURN 1.000"]  # the token limit
+
+
+def test_every_action_can_be_dropped_from_a_block_that_keeps_another_statement():
+    program = parse("TURN 0.5; IF NOT FACING_GOAL 0.5 { TURN -0.5; MOVE 0.1 } ELSE { MOVE 0.2 }")
+    made = deletion_edits(program, RefineConfig())
+    assert sorted(to_line(p) for p, _ in made) == sorted(
+        [
+            "IF NOT FACING_GOAL 0.500 { TURN -0.500; MOVE 0.100 } ELSE { MOVE 0.200 }",
+            "TURN 0.500; IF NOT FACING_GOAL 0.500 { MOVE 0.100 } ELSE { MOVE 0.200 }",
+            "TURN 0.500; IF NOT FACING_GOAL 0.500 { TURN -0.500 } ELSE { MOVE 0.200 }",
+        ]
+    )  # the IF is no action, and the ELSE's only statement stays
+    assert [e for _, e in made] == [
+        ("drop", (), 0),
+        ("drop", ((1, "then"),), 0),
+        ("drop", ((1, "then"),), 1),
+    ]
+    assert not deletion_edits(SEEKER, RefineConfig())  # every block holds one statement
+
+
+def test_refine_lists_the_deletions_unless_told_not_to():
+    fit = FitnessConfig(per_corner=TINY.per_corner, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    program = parse("TURN 0.5; IF NOT FACING_GOAL 0.5 { TURN -0.5; MOVE 0.1 } ELSE { MOVE 0.2 }")
+    n_ins = len(insertions(program, TINY))
+    with FitnessPool(pairs, fit, workers=1) as pool:
+        start = Found(program, None, pool.score([program])[0])
+        on = refine(start, pool, replace(TINY, rounds=1, prune_tolerance=-1), seed=0)
+        off = refine(start, pool, replace(TINY, rounds=1, prune_tolerance=-1, drop=False), seed=0)
+    assert on.rounds[0].candidates == n_ins + 3 and off.rounds[0].candidates == n_ins
 
 
 def test_refine_lists_the_replacements_when_asked():
@@ -334,12 +365,14 @@ def test_an_edit_its_coverage_calls_unchanged_runs_exactly_as_the_program(progra
     plain_poses, plain = run(program)  # recording where it went changes nothing of the run
     assert plain_poses == poses and (plain.end, plain.steps) == (base.end, base.steps)
     cleared = 0
-    for edited, edit in insertion_edits(program, WIDE) + pruning_edits(program, WIDE):
+    edits = insertion_edits(program, WIDE) + pruning_edits(program, WIDE)
+    edits += deletion_edits(program, WIDE)
+    for edited, edit in edits:
         if unchanged(edit, base.coverage):
             cleared += 1
             other_poses, other = run(edited, coverage=True)
             assert other_poses == poses and other.end == base.end, (to_line(edited), edit)
-            if edit[0] != "guard":  # a pruning's coverage is the program's, renumbered
+            if edit[0] in ("if", "while"):  # a pruning's coverage is the program's, renumbered
                 mine, theirs = carried(base.coverage, edit, program), other.coverage
                 assert (mine.blocks, mine.ifs, mine.whiles) == (
                     theirs.blocks,
@@ -347,7 +380,7 @@ def test_an_edit_its_coverage_calls_unchanged_runs_exactly_as_the_program(progra
                     theirs.whiles,
                 ), (to_line(edited), edit)
                 assert mine.evals >= theirs.evals
-    assert cleared <= len(insertion_edits(program, WIDE)) + len(pruning_edits(program, WIDE))
+    assert cleared <= len(edits)
 
 
 def test_a_guard_is_cleared_where_its_condition_never_held_and_only_there():
@@ -372,7 +405,8 @@ def test_copied_episodes_score_as_if_run_and_are_not_run():
     fit = FitnessConfig(per_corner=3, seed=1)
     pairs = training_starts(LAYOUT, LAYOUT.goals[:2], fit)
     base = canonical(parse((EXAMPLES / "two_rules.prog").read_text()))
-    made = insertion_edits(base, WIDE) + pruning_edits(base, WIDE)
+    made = insertion_edits(base, WIDE) + pruning_edits(base, WIDE) + deletion_edits(base, WIDE)
+    assert any(e[0] == "drop" for _, e in made)
     cands = [p for p, _ in made]
     with FitnessPool(pairs, fit, workers=1) as fresh, FitnessPool(pairs, fit, workers=1) as pool:
         same = _same(pool, base, [e for _, e in made])

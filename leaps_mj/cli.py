@@ -723,7 +723,7 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-REFINE_ROUNDS, REFINE_CHAINS, REFINE_STARTS = 5, 2, 2
+REFINE_ROUNDS, REFINE_CHAINS, REFINE_STARTS = 5, 2, 3
 """RefineConfig's defaults (a test holds them equal; the parser does not import the search)."""
 
 
@@ -1101,7 +1101,8 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
         default=REFINE_ROUNDS,
         metavar="ROUNDS",
         help=f"refinement rounds after each CEM search, as in search (default {REFINE_ROUNDS}; "
-        "0: CEM alone, ~30 s for the five searches instead of ~4.5 minutes)",
+        "0: CEM alone, ~30 s for the five searches instead of ~4.5 minutes; each refines one "
+        "program more than search does)",
     )
     p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
     p.add_argument(

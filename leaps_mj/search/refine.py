@@ -19,8 +19,8 @@ helps a few starts), and a greedy stage cannot take them out once the rules that
 their place. Then the rounds run along several chains (two by default) that part after the
 first round, each started by the best first rule of its own structure: which rule a greedy
 search keeps first decides where it can go, and the best first rule is often not the one that
-leads furthest. And the stage refines more than one program (``starts``, two by default): CEM's
-best and the best of a fresh population of CEM's first iteration, keeping the fittest end. A
+leads furthest. And the stage refines more than one program (``starts``, three by default):
+CEM's best and the best of fresh populations of CEM's first iteration, keeping the fittest end. A
 converged CEM best often leaves the rounds on a structure they cannot leave, while a rougher
 program of another structure, refined, ends well above it.
 
@@ -81,12 +81,15 @@ class RefineConfig:
     a step for the shipped VAE's 64-token programs on 256 starts). From the shipped weights 8
     reaches the same pruned programs as 64 on the four corners and on all of them, in a sixth
     of the time (a rough start: 2.6 s against 17.5 s)."""
-    starts: int = 2
+    starts: int = 3
     """Programs the stage refines, each on its own, the fittest end kept: CEM's best and the
     best of ``starts - 1`` further populations of CEM's first iteration (around the same warm
     start, each from its own random stream). What the stage is handed decides more than its
     settings: from CEM's converged best the rounds often stall on a structure they cannot
-    leave, while a rougher program of another structure refines further."""
+    leave, while a rougher program of another structure refines further. Over eight
+    single-corner searches from the shipped weights (four corners, two seeds) the held-out
+    mean was 86.6% with 1, 92.7% with 2, 93.9% with 3 and 96.2% with 4; 3 is what fits a
+    single-corner search into a minute on 2 cores."""
     chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program
@@ -95,9 +98,9 @@ class RefineConfig:
     drop: bool = True
     """Also list every program one action shorter (an action taken out of a block that keeps
     another statement), beside the insertions: CEM's programs carry actions no rule guards
-    (a blind step after a loop), and no insertion takes one out. From the shipped weights it
-    raised (1, 0) from 94.2% to 97.9% held-out and left the other seed-0 corners within 2
-    points; a few dozen candidates a round."""
+    (a blind step after a loop), and no insertion takes one out. From the shipped weights,
+    two programs refined, it raised (1, 0) from 94.2% to 97.9% held-out and the mean of eight
+    corner/seed pairs from 91.9% to 92.7%; a few dozen candidates a round."""
     replace: bool = False
     """Also list every block replaced by every leaf of the grid (an edit of a rule's action, or
     a rule removed with what it guarded), beside the insertions."""

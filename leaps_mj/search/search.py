@@ -48,7 +48,7 @@ class SearchConfig:
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     """After the method (and the polish): enumerated rule insertions on more training starts
-    (5 rounds on 2 chains from each of 2 programs by default; ``RefineConfig(rounds=0)`` leaves
+    (5 rounds on 2 chains from each of 3 programs by default; ``RefineConfig(rounds=0)`` leaves
     the method's program, as ``leaps-mj baseline`` and ``search --refine 0`` do)."""
     method: str = "cem"
     """One of METHODS; every method meets the same training starts, budget and yardstick."""

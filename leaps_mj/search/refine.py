@@ -99,8 +99,9 @@ class RefineConfig:
     """Also list every program one action shorter (an action taken out of a block that keeps
     another statement), beside the insertions: CEM's programs carry actions no rule guards
     (a blind step after a loop), and no insertion takes one out. From the shipped weights,
-    two programs refined, it raised (1, 0) from 94.2% to 97.9% held-out and the mean of eight
-    corner/seed pairs from 91.9% to 92.7%; a few dozen candidates a round."""
+    two programs refined, it raised (1, 0) from 94.2% to 97.9% held-out and (with the pruning
+    of 8) the mean of eight corner/seed pairs from 91.9% to 92.7%; a few dozen candidates a
+    round."""
     replace: bool = False
     """Also list every block replaced by every leaf of the grid (an edit of a rule's action, or
     a rule removed with what it guarded), beside the insertions."""

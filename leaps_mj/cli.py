@@ -723,7 +723,7 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-REFINE_ROUNDS, REFINE_CHAINS, REFINE_STARTS = 5, 2, 3
+REFINE_ROUNDS, REFINE_CHAINS, REFINE_STARTS = 5, 2, 6
 """RefineConfig's defaults (a test holds them equal; the parser does not import the search)."""
 
 
@@ -748,8 +748,9 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         "--starts",
         type=_int_in(1, 16),
         default=REFINE_STARTS,
-        help="with --refine: programs refined, the fittest end kept: CEM's best and the best of "
-        f"STARTS-1 more first-iteration populations (default {REFINE_STARTS})",
+        help="with --refine: programs refined, two at a time on two cores: CEM's best and the "
+        "best of STARTS-1 more first-iteration populations; the end fittest on 1,024 training "
+        f"starts a corner is kept (default {REFINE_STARTS})",
     )
 
 
@@ -1045,9 +1046,13 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
         rounds = len({(x.chain, x.round) for x in r.rounds if x.round > 0}) + 1
         if len(result.refinements) > 1:
             ends = ", ".join(f"{x.best.score.fitness:.2f}" for x in result.refinements)
+            chosen = ""
+            if r.chosen_on is not None:
+                on = ", ".join(f"{x.chosen_on.fitness:.2f}" for x in result.refinements)
+                chosen = f", on {cfg.refine.choose_per_corner} training starts a corner {on}"
             print(
                 f"refined {len(result.refinements)} programs (CEM's best first, then "
-                f"first-iteration bests), fitness at the end {ends}: "
+                f"first-iteration bests), fitness at the end {ends}{chosen}: "
                 + ("CEM's best" if r.origin == 0 else f"start {r.origin + 1}")
                 + " kept"
             )
@@ -1101,8 +1106,7 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
         default=REFINE_ROUNDS,
         metavar="ROUNDS",
         help=f"refinement rounds after each CEM search, as in search (default {REFINE_ROUNDS}; "
-        "0: CEM alone, ~30 s for the five searches instead of ~4.5 minutes; each refines one "
-        "program more than search does)",
+        "0: CEM alone, ~30 s for the five searches instead of ~4 minutes)",
     )
     p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
     p.add_argument(

@@ -49,11 +49,10 @@ def test_demo_on_a_tiny_budget(tmp_path, capsys):
         im.verify()
 
 
-def test_the_demo_refines_as_search_does_with_one_more_program(tmp_path, monkeypatch):
-    """Without --refine the demo's searches refine with the search's own defaults and one more
-    program; --refine 0 turns it off."""
+def test_the_demo_refines_as_search_does(tmp_path, monkeypatch):
+    """Without --refine the demo's searches refine with the search's own defaults; --refine 0
+    turns it off."""
     import leaps_mj.experiments.demo as demo
-    from leaps_mj.experiments.demo import DEMO_STARTS
     from leaps_mj.search.refine import RefineConfig
 
     seen = []
@@ -63,9 +62,8 @@ def test_the_demo_refines_as_search_does_with_one_more_program(tmp_path, monkeyp
         raise KeyboardInterrupt
 
     monkeypatch.setattr(demo, "run_demo", stop)
-    # the search's refinement, one more program refined; --refine 0: CEM alone
-    full, off = RefineConfig(starts=DEMO_STARTS), RefineConfig(rounds=0, starts=DEMO_STARTS)
-    assert RefineConfig().starts + 1 == DEMO_STARTS
+    # the search's refinement; --refine 0: CEM alone
+    full, off = RefineConfig(), RefineConfig(rounds=0)
     for extra, want in (([], full), (["--refine", "0"], off)):
         assert main(["demo", "--out", str(tmp_path / "o"), "--no-progress", *extra]) == 130
         assert seen[-1].refine == want

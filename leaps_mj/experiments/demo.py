@@ -20,9 +20,6 @@ from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import rollout
 from leaps_mj.sim.variants import BASE, Variant
 
-DEMO_STARTS = RefineConfig().starts + 1
-"""Programs each demo search refines: one more than ``search`` does by default."""
-
 
 @dataclass(frozen=True)
 class DemoConfig:
@@ -37,12 +34,11 @@ class DemoConfig:
     heldout_per_corner: int = 250
     """Unseen starts per corner each found program is judged on."""
     cem: CEMConfig = field(default_factory=CEMConfig)
-    refine: RefineConfig = field(default_factory=lambda: RefineConfig(starts=DEMO_STARTS))
-    """The search's refinement with one more program refined (``DEMO_STARTS``): the demo's CEM
-    budgets are a quarter of the search's, and what the refinement is handed decides more than
-    CEM's budget (the further programs come from CEM's first iteration, which the budget does not
-    change). Five refined searches take ~4.5 minutes on 2 cores; ``RefineConfig(rounds=0)``:
-    CEM alone, ~30 s."""
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    """The search's refinement. The demo's CEM budgets are a quarter of the search's, but what
+    the refinement is handed decides more than CEM's budget (the further programs it refines
+    come from CEM's first iteration, which the budget does not change). Five refined searches
+    take ~4 minutes on 2 cores; ``RefineConfig(rounds=0)``: CEM alone, ~30 s."""
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     workers: int = 0
     """Processes per search (0: one per core)."""

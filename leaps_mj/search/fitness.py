@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_all_start_methods, get_context
+from typing import Any
 
 import numpy as np
 
@@ -259,18 +260,47 @@ def _init_worker(
             np.array([s for _, s in pairs], dtype=np.float64).reshape(-1, 3),
         )
     _WORKER.update(
-        envs=[envs[v] for v in arenas], pairs=pairs, mode=mode, worlds=worlds, compiled=compiled
+        envs=[envs[v] for v in arenas],
+        pairs=pairs,
+        arenas=arenas,
+        mode=mode,
+        worlds=worlds,
+        compiled=compiled,
     )
 
 
 def _init_pool_worker(
-    pairs: list[Pair], mode: str, arenas: list | None = None, physics: str = "mujoco"
+    pairs: list[Pair],
+    mode: str,
+    arenas: list | None = None,
+    physics: str = "mujoco",
+    progress: Any = None,
 ) -> None:
     import signal
 
     # Ctrl-C reaches the whole process group: the parent alone answers it (exit 130, one line).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _init_worker(pairs, mode, arenas, physics)
+    _WORKER["progress"] = progress
+
+
+def _each(job: tuple, report: Callable[[Any], None] | None = None) -> tuple:
+    """One item of :meth:`FitnessPool.each` on a fresh serial pool over the starts (in a
+    worker, its own): ``fn``'s result, the episodes and primitives it ran, the texts it
+    scored. Without ``report``, reports go to the worker's progress queue."""
+    fn, item, index, cfg, pairs, arenas = job
+    if report is None:
+        progress = _WORKER.get("progress")
+
+        def report(message: Any) -> None:
+            if progress is not None:
+                progress.put((index, message))
+
+    if pairs is None:
+        pairs, arenas = _WORKER["pairs"], _WORKER["arenas"]
+    with FitnessPool(pairs, cfg, workers=1, arenas=arenas) as pool:
+        out = fn(pool, item, report)
+        return out, pool.evaluations, pool.primitives, list(pool.runs)
 
 
 def _run(job: tuple[Program, Sequence[int], bool]) -> tuple[np.ndarray, np.ndarray, int, list]:
@@ -345,27 +375,86 @@ class FitnessPool:
         self._texts: dict[int, tuple[Program, str]] = {}
         self.evaluations = 0
         self.primitives = 0
+        self._elsewhere: set[str] = set()  # texts scored by :meth:`each`'s fresh pools
         self._pool = None
+        self._progress = None
         if cfg.physics == "kinematic":
             from leaps_mj.sim.compiled import warm_up
 
             warm_up()  # before the fork: a cold cache compiles once, not in every worker
         if self.workers > 1:
             # fork: workers inherit the loaded modules; made before any torch work in the caller.
-            method = "fork" if "fork" in get_all_start_methods() else "spawn"
+            ctx = get_context("fork" if "fork" in get_all_start_methods() else "spawn")
+            self._progress = ctx.Queue()  # for :meth:`each`: inherited, as queues must be
             self._pool = ProcessPoolExecutor(
                 self.workers,
-                mp_context=get_context(method),
+                mp_context=ctx,
                 initializer=_init_pool_worker,
-                initargs=(self.pairs, cfg.mode, self.arenas, cfg.physics),
+                initargs=(self.pairs, cfg.mode, self.arenas, cfg.physics, self._progress),
             )
         else:
             _init_worker(self.pairs, cfg.mode, self.arenas, cfg.physics)
 
     @property
     def distinct(self) -> int:
-        """Distinct programs scored."""
-        return len(self.runs)
+        """Distinct programs scored (here and by :meth:`each`)."""
+        return len(self._elsewhere.union(self.runs))
+
+    def each(
+        self,
+        fn: Callable[[FitnessPool, Any, Callable[[Any], None]], Any],
+        items: Sequence[Any],
+        on_report: Callable[[int, Any], None] | None = None,
+    ) -> list:
+        """``fn(pool, item, report)`` for every item, in parallel in this pool's workers (one
+        item a worker at a time) or here, each on a fresh serial pool over the same starts:
+        what an item scores is not shared with another, so its result and its episodes do not
+        depend on which worker ran it or after what. For work made of many small scorings (a
+        refinement): a worker that runs it whole sends no program to another process.
+
+        Results come back in the order of ``items``; the episodes the items ran count here.
+        ``report(message)`` in ``fn`` calls ``on_report(item index, message)`` here, as it
+        comes (progress)."""
+        if self._pool is None:
+            done = []
+            for k, item in enumerate(items):
+                job = (fn, item, k, self.cfg, self.pairs, self.arenas)
+                report = functools.partial(on_report, k) if on_report is not None else None
+                done.append(_each(job, report or (lambda message: None)))
+        else:
+            jobs = [(fn, item, k, self.cfg, None, None) for k, item in enumerate(items)]
+            futures = [self._pool.submit(_each, job) for job in jobs]
+            try:
+                while True:
+                    self._drain(on_report, wait=0.05)
+                    if all(f.done() for f in futures):
+                        break
+                done = [f.result() for f in futures]
+                self._drain(on_report, wait=0.1)  # a last report may trail its result
+            except BaseException:
+                self.kill()  # a worker may be minutes into an item: no waiting for it
+                raise
+        out = []
+        for result, evaluations, primitives, texts in done:
+            self.evaluations += evaluations
+            self.primitives += primitives
+            self._elsewhere.update(texts)
+            out.append(result)
+        return out
+
+    def _drain(self, on_report: Callable[[int, Any], None] | None, wait: float) -> None:
+        import queue
+
+        try:
+            while True:
+                k, message = (
+                    self._progress.get(timeout=wait) if wait else self._progress.get_nowait()
+                )
+                wait = 0.0
+                if on_report is not None:
+                    on_report(k, message)
+        except queue.Empty:
+            pass
 
     def screen_size(self, per_corner: int) -> int | None:
         """Leading training starts that hold ``per_corner`` of each corner (a screening's
@@ -484,6 +573,14 @@ class FitnessPool:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+    def kill(self) -> None:
+        """Ends the workers now, whatever they are running (an interrupt)."""
+        if self._pool is not None:
+            for proc in list(getattr(self._pool, "_processes", {}).values()):
+                proc.terminate()
+            self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
 
     def __enter__(self) -> FitnessPool:

@@ -19,10 +19,11 @@ helps a few starts), and a greedy stage cannot take them out once the rules that
 their place. Then the rounds run along several chains (two by default) that part after the
 first round, each started by the best first rule of its own structure: which rule a greedy
 search keeps first decides where it can go, and the best first rule is often not the one that
-leads furthest. And the stage refines more than one program (``starts``, three by default):
-CEM's best and the best of fresh populations of CEM's first iteration, keeping the fittest end. A
-converged CEM best often leaves the rounds on a structure they cannot leave, while a rougher
-program of another structure, refined, ends well above it.
+leads furthest. And the stage refines more than one program (``starts``, six by default, two
+at a time on two cores): CEM's best and the best of fresh populations of CEM's first
+iteration, keeping the end fittest on four times the stage's training starts. A converged
+CEM best often leaves the rounds on a structure they cannot leave, while a rougher program of
+another structure, refined, ends well above it.
 
 It scores on its own, larger set of training starts (``per_corner``): with 64 a corner, picking
 the best of ~2,000 listed candidates picked programs that won 98% of those starts and 86% of
@@ -32,7 +33,7 @@ unseen ones; with 256 the winner on them and on unseen starts agree far better.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from itertools import pairwise
 
@@ -43,7 +44,7 @@ from leaps_mj.dsl.interpreter import COVERAGE_KINDS, Coverage, EndReason, Interp
 from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
-from leaps_mj.search.fitness import FitnessPool, canonical, printed_value
+from leaps_mj.search.fitness import FitnessPool, ProgramScore, canonical, printed_value
 from leaps_mj.search.mutate import blocks, set_block
 
 
@@ -81,15 +82,24 @@ class RefineConfig:
     a step for the shipped VAE's 64-token programs on 256 starts). From the shipped weights 8
     reaches the same pruned programs as 64 on the four corners and on all of them, in a sixth
     of the time (a rough start: 2.6 s against 17.5 s)."""
-    starts: int = 3
-    """Programs the stage refines, each on its own, the fittest end kept: CEM's best and the
-    best of ``starts - 1`` further populations of CEM's first iteration (around the same warm
-    start, each from its own random stream). What the stage is handed decides more than its
-    settings: from CEM's converged best the rounds often stall on a structure they cannot
-    leave, while a rougher program of another structure refines further. Over eight
-    single-corner searches from the shipped weights (four corners, two seeds) the held-out
-    mean was 86.6% with 1, 92.7% with 2, 93.9% with 3 and 96.2% with 4; 3 is what fits a
+    starts: int = 6
+    """Programs the stage refines, each on its own (two at a time on two cores: see
+    :func:`refine_all`), the fittest end kept (``choose_per_corner``): CEM's best and the best
+    of ``starts - 1`` further populations of CEM's first iteration (around the same warm start,
+    each from its own random stream). What the stage is handed decides more than its settings:
+    from CEM's converged best the rounds often stall on a structure they cannot leave, while a
+    rougher program of another structure refines further. Over eight single-corner searches
+    from the shipped weights (four corners, two seeds) the held-out mean was 86.5% with 1,
+    92.7% with 2, 95.7% with 4, 97.3% with 6 (lowest 95.4%) and 97.5% with 8; 6 is what fits a
     single-corner search into a minute on 2 cores."""
+    choose_per_corner: int = 1024
+    """Training starts per corner the fittest of the refined programs is chosen on (the same
+    streams drawn further: the stage's own starts and more; 0 or at most ``per_corner``: on
+    the stage's own). Each program ends fittest on the starts it was refined on, so the fittest
+    of several there is partly the luckiest, and refining more programs gained little: over
+    eight single-corner searches from the shipped weights, chosen on the stage's 256 starts a
+    corner, six programs refined reached 96.3% held-out on average (lowest 92.1%), four 96.2%;
+    chosen on 1,024, 97.3% (lowest 95.4%). A few thousand episodes."""
     chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program
@@ -130,6 +140,7 @@ class RefineConfig:
             "starts": self.starts >= 1,
             "chains": self.chains >= 1,
             "prune_beam": self.prune_beam >= 1,
+            "choose_per_corner": self.choose_per_corner >= 0,
             "polish_evals": self.polish_evals >= 0,
             "polish_per_corner": self.polish_per_corner >= 0,
             "polish_sigma": 0.0 < self.polish_sigma <= 1.0,
@@ -448,6 +459,9 @@ class RefineResult:
     evaluations: int = 0
     seconds: float = 0.0
     origin: int = 0  # which of the refined programs it is (RefineConfig.starts; 0: CEM's best)
+    chosen_on: ProgramScore | None = None
+    """``best``'s score on the starts the refined programs were chosen between, when those
+    were more than its own (``RefineConfig.choose_per_corner``)."""
 
 
 def _race(
@@ -571,3 +585,25 @@ def refine(
     out.evaluations = pool.evaluations - e0
     out.seconds = time.perf_counter() - t0
     return out
+
+
+def refine_all(
+    founds: Sequence[Found],
+    pool: FitnessPool,
+    cfg: RefineConfig,
+    seed: int,
+    on_round: Callable[[Round], None] | None = None,
+) -> list[RefineResult]:
+    """:func:`refine` of each program (``origin`` = its index), each whole in one of
+    ``pool``'s workers at once (:meth:`FitnessPool.each`): a refinement is thousands of small
+    scorings whose texts, masks and tunings cost this process more than the episodes cost the
+    workers, so refinements side by side, each scoring its own candidates, take half the time
+    of one after another sharing the workers. Each refines from a cache of its own."""
+    items = [(f, cfg, seed, k) for k, f in enumerate(founds)]
+    report = (lambda k, rec: on_round(rec)) if on_round is not None else None
+    return pool.each(_refine_item, items, report)
+
+
+def _refine_item(pool: FitnessPool, item: tuple, report: Callable[[Round], None]) -> RefineResult:
+    found, cfg, seed, origin = item
+    return refine(found, pool, cfg, seed, report, origin=origin)

@@ -20,7 +20,7 @@ from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
 from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_episodes
-from leaps_mj.search.refine import RefineConfig, RefineResult, refine
+from leaps_mj.search.refine import RefineConfig, RefineResult, refine_all
 from leaps_mj.sim.variants import BASE, Variant
 
 RESULT_SCHEMA = 1
@@ -229,7 +229,7 @@ def run_search(
             result = hill_climb(pool, HillClimbConfig(evaluations=budget), rng, None, on_iteration)
         final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
         polished = final is not result.best
-        refined, refinements = None, []
+        refined, refinements, chose = None, [], None
         if rpool is not None:
             founds = [final]
             if cfg.method == "cem":  # the best of further first iterations, own streams each
@@ -237,14 +237,11 @@ def run_search(
                 for k in range(1, cfg.refine.starts):
                     rng_k = np.random.default_rng([cfg.seed, 2, k])
                     founds.append(cem(decode, pool, init, one, rng_k).best)
-            refinements = [
-                refine(f, rpool, cfg.refine, cfg.seed, on_refine, origin=k)
-                for k, f in enumerate(founds)
-            ]
-            refined = max(refinements, key=lambda r: r.best.score.fitness)  # first of equals
+            refinements = refine_all(founds, rpool, cfg.refine, cfg.seed, on_refine)
+            refined, chose = choose(refinements, cfg, layout)
             if refined.origin > 0 or refined.best is not refined.start:
                 final = refined.best
-        pools = [p for p in (pool, rpool) if p is not None]
+        pools = [p for p in (pool, rpool, chose) if p is not None]
         evaluations = sum(p.evaluations for p in pools)
         distinct = sum(p.distinct for p in pools)
         primitives = sum(p.primitives for p in pools)
@@ -277,6 +274,26 @@ def run_search(
         else:
             out.heldout_before_polish = out.heldout
     return out
+
+
+def choose(
+    refinements: list[RefineResult], cfg: SearchConfig, layout
+) -> tuple[RefineResult, FitnessPool | None]:
+    """The refinement whose program is fittest on ``cfg.refine.choose_per_corner`` training
+    starts a corner (first of equals; on its own starts when that is no more than they are),
+    and the pool that scored them (in this process: a few programs; it counts their episodes).
+    """
+    n = cfg.refine.choose_per_corner
+    if len(refinements) == 1 or n <= cfg.refine.per_corner:
+        return max(refinements, key=lambda r: r.best.score.fitness), None
+    ccfg = replace(cfg.fitness, per_corner=n)
+    pairs, arenas = training_episodes(layout, cfg.goals, ccfg, cfg.arena)
+    with FitnessPool(pairs, ccfg, workers=1, arenas=arenas) as pool:
+        for r, s in zip(
+            refinements, pool.score([r.best.program for r in refinements]), strict=True
+        ):
+            r.chosen_on = s
+    return max(refinements, key=lambda r: r.chosen_on.fitness), pool
 
 
 def mujoco_check(program: Program, pool: FitnessPool) -> ProgramScore:
@@ -325,6 +342,7 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
                 "origin": x.origin,
                 "start": {"line": to_line(x.start.program), "fitness": asdict(x.start.score)},
                 "best": {"line": to_line(x.best.program), "fitness": asdict(x.best.score)},
+                "chosen_on": None if x.chosen_on is None else asdict(x.chosen_on),
                 "evaluations": x.evaluations,
                 "seconds": x.seconds,
             }

@@ -203,3 +203,56 @@ def test_canonical_is_the_printed_text_read_back_lines_included():
         got = canonical(p)
         assert got == want and to_text(got) == to_text(want)
         assert _with_lines(got.body) == _with_lines(want.body)
+
+
+def _score_and_report(pool: FitnessPool, item: str, report) -> float:
+    """An item of FitnessPool.each (a module-level function: it goes to the workers)."""
+    program = parse(item)
+    score = pool.score([program])[0]
+    report(("scored", item))
+    pool.score([program])  # a cache hit: the item's own pool remembers
+    return score.fitness
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_each_runs_items_on_pools_of_their_own_with_their_reports_and_episodes(workers):
+    cfg = FitnessConfig(per_corner=3, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[:1], cfg)
+    items = ["MOVE 0.1", "IF NOT FACING_GOAL 0.3 { TURN 0.5 } ELSE { MOVE 0.2 }", "MOVE 0.1"]
+    reports = []
+    with FitnessPool(pairs, cfg, workers=1) as serial, FitnessPool(pairs, cfg, workers) as pool:
+        want = [serial.score([parse(t)])[0].fitness for t in items]
+        got = pool.each(_score_and_report, items, lambda k, m: reports.append((k, m)))
+        assert got == want  # in the order of the items
+        # each item ran on a pool of its own: the repeated program ran twice, and counts here
+        assert pool.evaluations == 3 * len(pairs) and pool.distinct == 2
+        assert sorted(reports) == [(k, ("scored", t)) for k, t in enumerate(items)]
+        assert pool.score([parse(items[1])])[0].fitness == want[1]  # the pool still scores
+
+
+def _interrupted(pool: FitnessPool, item: str, report) -> None:
+    report(item)
+    import time
+
+    time.sleep(60)  # a long item: the interrupt must not wait for it
+
+
+def test_an_interrupt_during_each_ends_the_workers_at_once():
+    import time
+
+    cfg = FitnessConfig(per_corner=2, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[:1], cfg)
+    workers = []
+
+    def stop(k, message):  # the first report: both items are running
+        workers.extend(pool._pool._processes.values())
+        raise KeyboardInterrupt
+
+    with FitnessPool(pairs, cfg, workers=2) as pool:
+        t0 = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            pool.each(_interrupted, ["a", "b"], stop)
+        for w in workers:
+            w.join(timeout=10)
+        assert workers and not any(w.is_alive() for w in workers)
+        assert time.perf_counter() - t0 < 30  # not the items' minute

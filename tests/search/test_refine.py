@@ -31,6 +31,7 @@ from leaps_mj.search.refine import (
     pruning_edits,
     prunings,
     refine,
+    refine_all,
     replacements,
     structure,
     unchanged,
@@ -54,6 +55,7 @@ TINY = RefineConfig(
     turns=(1.0,),
     moves=(0.06,),
     prune_beam=4,  # on 8 starts many prunings of a 64-token program tie
+    choose_per_corner=16,
 )
 
 
@@ -259,8 +261,13 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
             rng = np.random.default_rng([cfg.seed, 2, k])
             got = cem(vae.decode, pool, np.zeros(vae.config.latent_dim), one, rng).best
             assert r.refinements[k].start.program == got.program
-    ends = [x.best.score.fitness for x in r.refinements]
-    assert r.refined is r.refinements[int(np.argmax(ends))]
+    # the ends are chosen between on more of the training streams' starts than they ran on
+    more = replace(cfg.fitness, per_corner=TINY.choose_per_corner)
+    pairs, _ = training_episodes(LAYOUT, cfg.goals, more)
+    with FitnessPool(pairs, more, workers=1) as pool:
+        on_more = pool.score([x.best.program for x in r.refinements])
+    assert [x.chosen_on for x in r.refinements] == on_more
+    assert r.refined is r.refinements[int(np.argmax([s.fitness for s in on_more]))]
     if r.refined.origin > 0 or r.refined.best is not r.refined.start:
         assert r.final is r.refined.best
     else:  # CEM's best, unbeaten
@@ -268,9 +275,28 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
     assert all(x.origin == k for k, res in enumerate(r.refinements) for x in res.rounds)
     doc = json.loads(json.dumps(result_json(r)))
     assert [x["origin"] for x in doc["refine_starts"]] == [0, 1, 2]
+    assert [x["chosen_on"]["fitness"] for x in doc["refine_starts"]] == [s.fitness for s in on_more]
     assert doc["refine"]["origin"] == r.refined.origin
     if r.refined.origin > 0:
         assert doc["best"]["line"] == to_line(r.refined.best.program)
+
+
+def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():
+    vae = load_vae()
+    cfg = SearchConfig(
+        goals=((0.0, 1.0),),
+        seed=3,
+        fitness=FitnessConfig(per_corner=4),
+        cem=CEMConfig(iterations=2, population=4),
+        budget=200,
+        heldout_per_corner=0,
+        workers=1,
+        refine=replace(TINY, rounds=1, starts=2, choose_per_corner=0),
+    )
+    r = run_search(vae, cfg)
+    assert all(x.chosen_on is None for x in r.refinements)
+    ends = [x.best.score.fitness for x in r.refinements]
+    assert r.refined is r.refinements[int(np.argmax(ends))]
 
 
 def test_every_rule_can_be_pruned_to_either_branch():
@@ -331,6 +357,32 @@ def test_chains_part_after_the_first_round_and_the_best_end_wins():
     # the second structure's finalists join the first round's: its head is no worse
     assert heads[0].best >= one.rounds[0].best
     assert two.best.score.fitness == max(x.best for x in two.rounds)
+
+
+def test_refinements_side_by_side_are_refinements_one_after_another():
+    """refine_all runs each program's refinement whole in a worker, on a cache of its own:
+    the same rounds, programs and episodes as each refined alone, serial or parallel."""
+    fit = FitnessConfig(per_corner=TINY.per_corner, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
+    progs = [SEEKER, parse("IF NOT FACING_GOAL 0.3 { TURN 0.5 } ELSE { MOVE 0.2 }")]
+    alone = []
+    for p in progs:
+        with FitnessPool(pairs, fit, workers=1) as pool:
+            alone.append(refine(Found(p, None, None), pool, TINY, seed=0, origin=len(alone)))
+    for workers in (1, 2):
+        seen = []
+        with FitnessPool(pairs, fit, workers=workers) as pool:
+            founds = [Found(p, None, None) for p in progs]
+            both = refine_all(founds, pool, TINY, seed=0, on_round=seen.append)
+            assert pool.evaluations == sum(r.evaluations for r in alone)
+        for a, b in zip(alone, both, strict=True):
+            assert to_line(a.best.program) == to_line(b.best.program)
+            assert a.best.score == b.best.score and a.origin == b.origin
+            assert [x.program for x in a.rounds] == [x.program for x in b.rounds]
+            assert a.evaluations == b.evaluations
+        assert sorted((x.origin, x.round, x.chain) for x in seen) == sorted(
+            (x.origin, x.round, x.chain) for r in alone for x in r.rounds
+        )
 
 
 # --- copying the episodes an edit cannot change ------------------------------------------------

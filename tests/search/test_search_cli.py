@@ -237,15 +237,29 @@ def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, caps
 def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatch):
     from dataclasses import replace
 
-    import leaps_mj.search.refine as refine_mod
+    import leaps_mj.search.search as search_mod
     from tests.search.test_refine import TINY
 
-    def tiny(rounds, chains, starts):  # the CLI sets these; the grid and race are the unit tests'
-        return replace(TINY, rounds=rounds, chains=chains, starts=starts)
+    real = search_mod.run_search
 
-    monkeypatch.setattr(refine_mod, "RefineConfig", tiny)
-    doc = _search(
-        tmp_path / "s", "--no-ppo", "--no-video", "--refine", "1", "--chains", "3", "--starts", "2"
+    def tiny(vae, cfg, *args, **kwargs):  # the CLI sets rounds, chains and starts; the grid and
+        r = cfg.refine  # the race are the unit tests'
+        small = replace(TINY, rounds=r.rounds, chains=r.chains, starts=r.starts)
+        return real(vae, replace(cfg, refine=small), *args, **kwargs)
+
+    monkeypatch.setattr(search_mod, "run_search", tiny)
+    doc = _search(  # two workers: the two programs are refined side by side
+        tmp_path / "s",
+        "--no-ppo",
+        "--no-video",
+        "--refine",
+        "1",
+        "--chains",
+        "3",
+        "--starts",
+        "2",
+        "--workers",
+        "2",
     )
     out, err = capsys.readouterr()
     assert "refinement: 1 rounds on " in out and f"on {TINY.per_corner} training starts" in out

@@ -243,6 +243,9 @@ def _init_worker(
     from leaps_mj.sim.env import ArenaEnv
 
     arenas = arenas or [None] * len(pairs)
+    setup = (mode, physics)
+    if _WORKER.get("setup") == setup and _WORKER["pairs"] == pairs and _WORKER["arenas"] == arenas:
+        return  # built already, e.g. for FitnessPool.each: hundreds of layouts take seconds
     envs = {v: ArenaEnv(obs_mode="vector", arena=v.arena() if v else None) for v in set(arenas)}
     worlds = compiled = None
     if physics == "kinematic":
@@ -260,6 +263,7 @@ def _init_worker(
             np.array([s for _, s in pairs], dtype=np.float64).reshape(-1, 3),
         )
     _WORKER.update(
+        setup=setup,
         envs=[envs[v] for v in arenas],
         pairs=pairs,
         arenas=arenas,

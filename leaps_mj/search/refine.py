@@ -99,7 +99,8 @@ class RefineConfig:
     of several there is partly the luckiest, and refining more programs gained little: over
     eight single-corner searches from the shipped weights, chosen on the stage's 256 starts a
     corner, six programs refined reached 96.3% held-out on average (lowest 92.1%), four 96.2%;
-    chosen on 1,024, 97.3% (lowest 95.4%). A few thousand episodes."""
+    chosen on 1,024, 97.3% (lowest 95.4%). A few thousand episodes. (Not with ``search
+    --train-on layouts``: its episodes take too long to draw.)"""
     chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program

@@ -280,10 +280,13 @@ def choose(
     refinements: list[RefineResult], cfg: SearchConfig, layout
 ) -> tuple[RefineResult, FitnessPool | None]:
     """The refinement whose program is fittest on ``cfg.refine.choose_per_corner`` training
-    starts a corner (first of equals; on its own starts when that is no more than they are),
-    and the pool that scored them (in this process: a few programs; it counts their episodes).
-    """
+    starts a corner (first of equals; on its own starts when that is no more than they are, or
+    when the search trains on layouts: a layout episode takes ~20 ms to draw, its variant
+    checked, 80 s for 4,096), and the pool that scored them (in this process: a few programs;
+    it counts their episodes)."""
     n = cfg.refine.choose_per_corner
+    if cfg.fitness.train_on == "layouts":
+        n = 0
     if len(refinements) == 1 or n <= cfg.refine.per_corner:
         return max(refinements, key=lambda r: r.best.score.fitness), None
     ccfg = replace(cfg.fitness, per_corner=n)

@@ -256,3 +256,19 @@ def test_an_interrupt_during_each_ends_the_workers_at_once():
             w.join(timeout=10)
         assert workers and not any(w.is_alive() for w in workers)
         assert time.perf_counter() - t0 < 30  # not the items' minute
+
+
+def test_a_second_serial_pool_over_the_same_starts_reuses_what_the_first_built():
+    """each() makes a pool per item: over hundreds of layouts, building their arenas again
+    would cost seconds an item."""
+    from leaps_mj.search import fitness
+
+    cfg = FitnessConfig(per_corner=2, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[:1], cfg)
+    with FitnessPool(pairs, cfg, workers=1) as a:
+        built = fitness._WORKER["envs"]
+        with FitnessPool(list(pairs), cfg, workers=1) as b:
+            assert fitness._WORKER["envs"] is built
+            assert a.score([parse("MOVE 0.1")]) == b.score([parse("MOVE 0.1")])
+        with FitnessPool(pairs[:1], cfg, workers=1):  # other starts: built for them
+            assert fitness._WORKER["envs"] is not built

@@ -297,6 +297,13 @@ def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():
     assert all(x.chosen_on is None for x in r.refinements)
     ends = [x.best.score.fitness for x in r.refinements]
     assert r.refined is r.refinements[int(np.argmax(ends))]
+    # nor when training on layouts (their episodes are slow to draw)
+    layouts = replace(
+        cfg,
+        fitness=FitnessConfig(per_corner=2, train_on="layouts"),
+        refine=replace(TINY, rounds=1, starts=2, per_corner=2),
+    )
+    assert all(x.chosen_on is None for x in run_search(vae, layouts).refinements)
 
 
 def test_every_rule_can_be_pruned_to_either_branch():

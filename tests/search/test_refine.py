@@ -234,21 +234,23 @@ def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program(
         assert r.heldout_before_polish is not r.heldout  # CEM's own best, judged alike
 
 
+SMALL_SEARCH = SearchConfig(
+    goals=((0.0, 1.0),),
+    seed=3,
+    fitness=FitnessConfig(per_corner=4),
+    cem=CEMConfig(iterations=2, population=4),
+    budget=200,
+    heldout_per_corner=0,
+    workers=1,
+)
+
+
 def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
     from leaps_mj.search.cem import cem
     from leaps_mj.search.fitness import training_episodes
 
     vae = load_vae()
-    cfg = SearchConfig(
-        goals=((0.0, 1.0),),
-        seed=3,
-        fitness=FitnessConfig(per_corner=4),
-        cem=CEMConfig(iterations=2, population=4),
-        budget=200,
-        heldout_per_corner=0,
-        workers=1,
-        refine=replace(TINY, rounds=1, starts=3),
-    )
+    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=3))
     r = run_search(vae, cfg)
     assert [x.origin for x in r.refinements] == [0, 1, 2]
     assert r.refinements[0].start.program == r.cem.best.program
@@ -283,16 +285,7 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
 
 def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():
     vae = load_vae()
-    cfg = SearchConfig(
-        goals=((0.0, 1.0),),
-        seed=3,
-        fitness=FitnessConfig(per_corner=4),
-        cem=CEMConfig(iterations=2, population=4),
-        budget=200,
-        heldout_per_corner=0,
-        workers=1,
-        refine=replace(TINY, rounds=1, starts=2, choose_per_corner=0),
-    )
+    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=2, choose_per_corner=0))
     r = run_search(vae, cfg)
     assert all(x.chosen_on is None for x in r.refinements)
     ends = [x.best.score.fitness for x in r.refinements]

@@ -420,11 +420,11 @@ class FitnessPool:
         ``report(message)`` in ``fn`` calls ``on_report(item index, message)`` here, as it
         comes (progress)."""
         if self._pool is None:
-            done = []
-            for k, item in enumerate(items):
-                job = (fn, item, k, self.cfg, self.pairs, self.arenas)
-                report = functools.partial(on_report, k) if on_report is not None else None
-                done.append(_each(job, report or (lambda message: None)))
+            on = on_report or (lambda k, message: None)
+            done = [
+                _each((fn, item, k, self.cfg, self.pairs, self.arenas), functools.partial(on, k))
+                for k, item in enumerate(items)
+            ]
         else:
             jobs = [(fn, item, k, self.cfg, None, None) for k, item in enumerate(items)]
             futures = [self._pool.submit(_each, job) for job in jobs]

@@ -580,10 +580,12 @@ class FitnessPool:
             self._pool = None
 
     def kill(self) -> None:
-        """Ends the workers now, whatever they are running (an interrupt)."""
+        """Ends the workers now, whatever they are running (an interrupt). SIGKILL: they hold
+        nothing to clean up (outputs are the parent's), and a SIGTERM handler a library put in
+        the parent before the fork (Ray's, in the test suite) would keep a worker alive."""
         if self._pool is not None:
             for proc in list(getattr(self._pool, "_processes", {}).values()):
-                proc.terminate()
+                proc.kill()
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
 

@@ -246,6 +246,7 @@ def _init_worker(
     setup = (mode, physics)
     if _WORKER.get("setup") == setup and _WORKER["pairs"] == pairs and _WORKER["arenas"] == arenas:
         return  # built already, e.g. for FitnessPool.each: hundreds of layouts take seconds
+    _WORKER["built"] = object()  # a serial pool that finds another one here builds its own again
     envs = {v: ArenaEnv(obs_mode="vector", arena=v.arena() if v else None) for v in set(arenas)}
     worlds = compiled = None
     if physics == "kinematic":
@@ -397,7 +398,7 @@ class FitnessPool:
                 initargs=(self.pairs, cfg.mode, self.arenas, cfg.physics, self._progress),
             )
         else:
-            _init_worker(self.pairs, cfg.mode, self.arenas, cfg.physics)
+            self._built = self._serve()
 
     @property
     def distinct(self) -> int:
@@ -560,10 +561,19 @@ class FitnessPool:
             self.runs[text] = (np.array(r, float), np.array(w, bool))
             self.tokens[text] = len(program)
 
+    def _serve(self) -> object:
+        """Builds this process's worker state for this pool's starts (a serial pool's: one
+        process serves every serial pool in it, so it is built again when another one built
+        its own since)."""
+        _init_worker(self.pairs, self.cfg.mode, self.arenas, self.cfg.physics)
+        return _WORKER["built"]
+
     def _map(self, jobs: list) -> list:
         if not jobs:
             return []
         if self._pool is None:
+            if _WORKER.get("built") is not self._built:
+                self._built = self._serve()
             return [_run(j) for j in jobs]
         chunk = max(1, math.ceil(len(jobs) / (4 * self.workers)))
         return list(self._pool.map(_run, jobs, chunksize=chunk))

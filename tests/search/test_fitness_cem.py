@@ -272,3 +272,19 @@ def test_a_second_serial_pool_over_the_same_starts_reuses_what_the_first_built()
             assert a.score([parse("MOVE 0.1")]) == b.score([parse("MOVE 0.1")])
         with FitnessPool(pairs[:1], cfg, workers=1):  # other starts: built for them
             assert fitness._WORKER["envs"] is not built
+
+
+def test_serial_pools_over_other_starts_in_one_process_each_score_on_their_own():
+    """A search with one worker holds several serial pools (CEM's, the refinement's, the
+    choice's) and switches between them."""
+    seeker = parse("IF NOT FACING_GOAL 0.5 { TURN -0.6 } ELSE { MOVE 0.2 }")
+    few, many = FitnessConfig(per_corner=3, seed=0), FitnessConfig(per_corner=6, seed=5)
+    fewer = training_starts(LAYOUT, LAYOUT.goals[:2], few)
+    more = training_starts(LAYOUT, LAYOUT.goals, many)
+    with FitnessPool(fewer, few, workers=1) as alone:
+        want_few = alone.score([seeker])
+    with FitnessPool(more, many, workers=1) as alone:
+        want_many = alone.score([seeker, parse("MOVE 0.1")])
+    with FitnessPool(fewer, few, workers=1) as a, FitnessPool(more, many, workers=1) as b:
+        assert a.score([seeker]) == want_few  # b was built last
+        assert b.score([seeker, parse("MOVE 0.1")]) == want_many

@@ -1044,15 +1044,27 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
         r = result.refined
         chains = len({x.chain for x in r.rounds})
         rounds = len({(x.chain, x.round) for x in r.rounds if x.round > 0}) + 1
-        if len(result.refinements) > 1:
+        if len(result.refinements) > 1 or r.tuned is not None:
             ends = ", ".join(f"{x.best.score.fitness:.2f}" for x in result.refinements)
             chosen = ""
-            if r.chosen_on is not None:
-                on = ", ".join(f"{x.chosen_on.fitness:.2f}" for x in result.refinements)
-                chosen = f", on {cfg.refine.choose_per_corner} training starts a corner {on}"
+            if r.tuned is not None:
+                on = ", ".join(
+                    f"{100 * x.chosen_on.success_rate:.1f}%"
+                    + (f" -> {100 * x.tuned.score.success_rate:.1f}%" if x.tuned else "")
+                    for x in result.refinements
+                )
+                chosen = (
+                    f"; on {cfg.refine.choose_per_corner} training starts a corner, success "
+                    f"{on} (the fittest there tuned there)"
+                )
             print(
-                f"refined {len(result.refinements)} programs (CEM's best first, then "
-                f"first-iteration bests), fitness at the end {ends}{chosen}: "
+                f"refined {len(result.refinements)} program"
+                + (
+                    "s (CEM's best first, then first-iteration bests)"
+                    if len(result.refinements) > 1
+                    else " (CEM's best)"
+                )
+                + f", fitness at the end {ends}{chosen}: "
                 + ("CEM's best" if r.origin == 0 else f"start {r.origin + 1}")
                 + " kept"
             )

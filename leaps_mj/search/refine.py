@@ -32,6 +32,7 @@ unseen ones; with 256 the winner on them and on unseen starts agree far better.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -101,6 +102,27 @@ class RefineConfig:
     corner, six programs refined reached 96.3% held-out on average (lowest 92.1%), four 96.2%;
     chosen on 1,024, 97.3% (lowest 95.4%). A few thousand episodes. (Not with ``search
     --train-on layouts``: its episodes take too long to draw.)"""
+    tune_evals: int = 200_000
+    """Program episodes per corner for tuning each refined program's parameters (CMA-ES) on
+    the choice's starts (``choose_per_corner``) before the choice (0: no tuning). The rounds
+    tune their finalists on 64 starts a corner; tuned again on 1,024 the programs carry over
+    to unseen starts better: over the same eight single-corner searches (six programs refined)
+    the held-out mean rose from 97.3% to 98.1% (lowest 95.9%). ~2 s a program."""
+    tune_top: int = 2
+    """Refined programs tuned so (one a worker on two cores): the fittest on the choice's starts
+    before tuning. A tuning only gains, so an untuned one cannot win; over eight single-corner
+    searches with all six tuned, the one kept was always among the two fittest untuned."""
+    tune_sigma: float = 0.05
+    """That tuning's initial CMA-ES step, as a fraction of each parameter's range: the programs
+    are tuned already (on fewer starts), and from 0.15 one program's tuning from one seed found
+    nothing better in 200,000 episodes; from 0.05 six seeds took it from 95.6% held-out to
+    97.9-98.8% (0.02-0.1 alike)."""
+    choose_success_bonus: float = 1000.0
+    """The success bonus of that tuning and of the choice (the search's fitness has 20): they
+    count success first. Held-out success, the yardstick, follows the success rate on the
+    choice's 1,024 starts a corner closely, and the fitness with its return less so (one
+    program's tunings from five seeds: fitness 69.60-70.25 against held-out 94.8-98.3% in no
+    order, training success 96.9-99.1% in the same order as held-out)."""
     chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program
@@ -142,6 +164,10 @@ class RefineConfig:
             "chains": self.chains >= 1,
             "prune_beam": self.prune_beam >= 1,
             "choose_per_corner": self.choose_per_corner >= 0,
+            "tune_evals": self.tune_evals >= 0,
+            "tune_sigma": 0.0 < self.tune_sigma <= 1.0,
+            "tune_top": self.tune_top >= 1,
+            "choose_success_bonus": math.isfinite(self.choose_success_bonus),
             "polish_evals": self.polish_evals >= 0,
             "polish_per_corner": self.polish_per_corner >= 0,
             "polish_sigma": 0.0 < self.polish_sigma <= 1.0,
@@ -462,7 +488,12 @@ class RefineResult:
     origin: int = 0  # which of the refined programs it is (RefineConfig.starts; 0: CEM's best)
     chosen_on: ProgramScore | None = None
     """``best``'s score on the starts the refined programs were chosen between, when those
-    were more than its own (``RefineConfig.choose_per_corner``)."""
+    were more than its own (``RefineConfig.choose_per_corner``; with the choice's
+    ``choose_success_bonus``)."""
+    tuned: Found | None = None
+    """``best`` with its parameters tuned on those starts (``RefineConfig.tune_evals``), scored
+    there as ``chosen_on`` is; ``best`` itself when no tuning beat it; None when it was not
+    among the ``tune_top`` fittest there. The choice compares these."""
 
 
 def _race(

@@ -48,8 +48,9 @@ class SearchConfig:
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     """After the method (and the polish): enumerated rule insertions on more training starts
-    (5 rounds on 2 chains from each of 3 programs by default; ``RefineConfig(rounds=0)`` leaves
-    the method's program, as ``leaps-mj baseline`` and ``search --refine 0`` do)."""
+    (5 rounds on 2 chains from each of 6 programs by default, each then tuned on more starts;
+    ``RefineConfig(rounds=0)`` leaves the method's program, as ``leaps-mj baseline`` and
+    ``search --refine 0`` do)."""
     method: str = "cem"
     """One of METHODS; every method meets the same training starts, budget and yardstick."""
     budget: int | None = None
@@ -108,7 +109,9 @@ class SearchResult:
     pairs: list
     """The training (goal, start) pairs."""
     cem: CEMResult
-    final: Found  # after polish and refinement (the CEM best when they were off or found nothing)
+    final: Found
+    """After polish, refinement and the choice's tuning (the CEM best when they were off or found
+    nothing), scored on the starts of the stage it came from, with the search's fitness."""
     evaluations: int
     distinct: int
     primitives: int
@@ -196,6 +199,11 @@ def run_search(
             rcfg = replace(cfg.fitness, per_corner=cfg.refine.per_corner)
             rpairs, rarenas = training_episodes(layout, cfg.goals, rcfg, cfg.arena)
             rpool = stack.enter_context(FitnessPool(rpairs, rcfg, cfg.workers, rarenas))
+        cpool = None
+        ccfg = choice_config(cfg)
+        if ccfg is not None:
+            cpairs, carenas = training_episodes(layout, cfg.goals, ccfg, cfg.arena)
+            cpool = stack.enter_context(FitnessPool(cpairs, ccfg, cfg.workers, carenas))
         torch.set_num_threads(1)
         if meta_controller is not None and cfg.method == "cem":
             from leaps_mj.sim.observation import ObservationBuilder
@@ -229,7 +237,7 @@ def run_search(
             result = hill_climb(pool, HillClimbConfig(evaluations=budget), rng, None, on_iteration)
         final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
         polished = final is not result.best
-        refined, refinements, chose = None, [], None
+        refined, refinements, scored_on = None, [], pool  # scored_on: where final's score is
         if rpool is not None:
             founds = [final]
             if cfg.method == "cem":  # the best of further first iterations, own streams each
@@ -238,16 +246,19 @@ def run_search(
                     rng_k = np.random.default_rng([cfg.seed, 2, k])
                     founds.append(cem(decode, pool, init, one, rng_k).best)
             refinements = refine_all(founds, rpool, cfg.refine, cfg.seed, on_refine)
-            refined, chose = choose(refinements, cfg, layout)
-            if refined.origin > 0 or refined.best is not refined.start:
-                final = refined.best
-        pools = [p for p in (pool, rpool, chose) if p is not None]
+            refined = choose(refinements, cfg, cpool)
+            if refined.tuned is not None and refined.tuned.program != refined.best.program:
+                # scored as the rounds score: on the stage's starts, with the search's fitness
+                tuned = refined.tuned.program
+                final, scored_on = Found(tuned, None, rpool.score([tuned])[0]), rpool
+            elif refined.origin > 0 or refined.best is not refined.start:
+                final, scored_on = refined.best, rpool
+        pools = [p for p in (pool, rpool, cpool) if p is not None]
         evaluations = sum(p.evaluations for p in pools)
         distinct = sum(p.distinct for p in pools)
         primitives = sum(p.primitives for p in pools)
         mujoco_score = None
         if cfg.fitness.physics != "mujoco":
-            scored_on = rpool if refined is not None and final is refined.best else pool
             mujoco_score = mujoco_check(final.program, scored_on)
     out = SearchResult(
         config=cfg,
@@ -276,27 +287,50 @@ def run_search(
     return out
 
 
+def choice_config(cfg: SearchConfig) -> FitnessConfig | None:
+    """The fitness the refined programs are tuned and chosen with, on
+    ``cfg.refine.choose_per_corner`` training starts a corner (the same streams drawn further),
+    success counted first (``choose_success_bonus``); None when they are chosen on their own
+    starts: the refinement is off, the choice's starts are no more than the stage's, or the
+    search trains on layouts (a layout episode takes ~20 ms to draw, its variant checked: 80 s
+    for 4,096)."""
+    r = cfg.refine
+    if r.rounds == 0 or r.choose_per_corner <= r.per_corner or cfg.fitness.train_on == "layouts":
+        return None
+    return replace(
+        cfg.fitness, per_corner=r.choose_per_corner, success_bonus=r.choose_success_bonus
+    )
+
+
 def choose(
-    refinements: list[RefineResult], cfg: SearchConfig, layout
-) -> tuple[RefineResult, FitnessPool | None]:
-    """The refinement whose program is fittest on ``cfg.refine.choose_per_corner`` training
-    starts a corner (first of equals; on its own starts when that is no more than they are, or
-    when the search trains on layouts: a layout episode takes ~20 ms to draw, its variant
-    checked, 80 s for 4,096), and the pool that scored them (in this process: a few programs;
-    it counts their episodes)."""
-    n = cfg.refine.choose_per_corner
-    if cfg.fitness.train_on == "layouts":
-        n = 0
-    if len(refinements) == 1 or n <= cfg.refine.per_corner:
-        return max(refinements, key=lambda r: r.best.score.fitness), None
-    ccfg = replace(cfg.fitness, per_corner=n)
-    pairs, arenas = training_episodes(layout, cfg.goals, ccfg, cfg.arena)
-    with FitnessPool(pairs, ccfg, workers=1, arenas=arenas) as pool:
-        for r, s in zip(
-            refinements, pool.score([r.best.program for r in refinements]), strict=True
-        ):
-            r.chosen_on = s
-    return max(refinements, key=lambda r: r.chosen_on.fitness), pool
+    refinements: list[RefineResult], cfg: SearchConfig, pool: FitnessPool | None
+) -> RefineResult:
+    """The refinement whose program is fittest on ``pool``'s starts (:func:`choice_config`)
+    once the ``tune_top`` fittest there have been tuned there (``RefineConfig.tune_evals``; the
+    tunings side by side in its workers, each on its own: a tuning only gains, so the others
+    cannot win); with no ``pool``, the fittest on its own starts. First of equals."""
+    if pool is None:
+        return max(refinements, key=lambda r: r.best.score.fitness)
+    for r, on in zip(refinements, pool.score([r.best.program for r in refinements]), strict=True):
+        r.chosen_on = on
+    order = sorted(range(len(refinements)), key=lambda k: -refinements[k].chosen_on.fitness)
+    top = sorted(order[: cfg.refine.tune_top])
+    tune = CEMConfig(
+        polish_evals=cfg.refine.tune_evals * len(cfg.goals), polish_sigma=cfg.refine.tune_sigma
+    )
+    items = [
+        (refinements[k].best.program, refinements[k].chosen_on, tune, cfg.seed + k) for k in top
+    ]
+    for k, tuned in zip(top, pool.each(_tune_item, items), strict=True):
+        refinements[k].tuned = tuned
+    return max((refinements[k] for k in top), key=lambda r: r.tuned.score.fitness)
+
+
+def _tune_item(pool: FitnessPool, item: tuple, report: Callable) -> Found:
+    """The program tuned on ``pool``'s starts (itself, with its score there, when no tuning
+    beat it)."""
+    program, score, tune, seed = item
+    return polish(Found(program, None, score), pool, tune, seed)
 
 
 def mujoco_check(program: Program, pool: FitnessPool) -> ProgramScore:
@@ -346,6 +380,9 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
                 "start": {"line": to_line(x.start.program), "fitness": asdict(x.start.score)},
                 "best": {"line": to_line(x.best.program), "fitness": asdict(x.best.score)},
                 "chosen_on": None if x.chosen_on is None else asdict(x.chosen_on),
+                "tuned": None
+                if x.tuned is None
+                else {"line": to_line(x.tuned.program), "fitness": asdict(x.tuned.score)},
                 "evaluations": x.evaluations,
                 "seconds": x.seconds,
             }

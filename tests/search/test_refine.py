@@ -36,7 +36,7 @@ from leaps_mj.search.refine import (
     structure,
     unchanged,
 )
-from leaps_mj.search.search import SearchConfig, result_json, run_search
+from leaps_mj.search.search import SearchConfig, choice_config, result_json, run_search
 from leaps_mj.sim.arena import load_arena
 from leaps_mj.vae.checkpoint import load_vae
 from tests.dsl.strategies import FakeWorld, programs
@@ -56,6 +56,7 @@ TINY = RefineConfig(
     moves=(0.06,),
     prune_beam=4,  # on 8 starts many prunings of a 64-token program tie
     choose_per_corner=16,
+    tune_evals=128,  # two CMA-ES generations on the 16 starts
 )
 
 
@@ -263,14 +264,32 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
             rng = np.random.default_rng([cfg.seed, 2, k])
             got = cem(vae.decode, pool, np.zeros(vae.config.latent_dim), one, rng).best
             assert r.refinements[k].start.program == got.program
-    # the ends are chosen between on more of the training streams' starts than they ran on
-    more = replace(cfg.fitness, per_corner=TINY.choose_per_corner)
+    # the ends are tuned and chosen between on more of the training streams' starts than they
+    # ran on, success counted first
+    more = choice_config(cfg)
+    assert more == replace(
+        cfg.fitness, per_corner=TINY.choose_per_corner, success_bonus=TINY.choose_success_bonus
+    )
     pairs, _ = training_episodes(LAYOUT, cfg.goals, more)
     with FitnessPool(pairs, more, workers=1) as pool:
         on_more = pool.score([x.best.program for x in r.refinements])
-    assert [x.chosen_on for x in r.refinements] == on_more
-    assert r.refined is r.refinements[int(np.argmax([s.fitness for s in on_more]))]
-    if r.refined.origin > 0 or r.refined.best is not r.refined.start:
+        assert [x.chosen_on for x in r.refinements] == on_more
+        # the two fittest there are tuned there (first of equals)
+        top = sorted(np.argsort([-s.fitness for s in on_more], kind="stable")[:2].tolist())
+        assert [k for k, x in enumerate(r.refinements) if x.tuned is not None] == top
+        tuned = pool.score([r.refinements[k].tuned.program for k in top])
+    assert [r.refinements[k].tuned.score for k in top] == tuned
+    # a tuning keeps the program unless it found a fitter one there
+    for x in r.refinements:
+        if x.tuned is not None:
+            assert x.tuned.program == x.best.program or x.tuned.score.fitness > x.chosen_on.fitness
+    assert r.refined is r.refinements[top[int(np.argmax([s.fitness for s in tuned]))]]
+    rpairs, _ = training_episodes(LAYOUT, cfg.goals, replace(cfg.fitness, per_corner=8))
+    if r.refined.tuned.program != r.refined.best.program:
+        assert r.final.program == r.refined.tuned.program
+        with FitnessPool(rpairs, replace(cfg.fitness, per_corner=8), workers=1) as pool:
+            assert r.final.score == pool.score([r.final.program])[0]  # the stage's starts
+    elif r.refined.origin > 0 or r.refined.best is not r.refined.start:
         assert r.final is r.refined.best
     else:  # CEM's best, unbeaten
         assert r.final is r.cem.best
@@ -278,16 +297,36 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
     doc = json.loads(json.dumps(result_json(r)))
     assert [x["origin"] for x in doc["refine_starts"]] == [0, 1, 2]
     assert [x["chosen_on"]["fitness"] for x in doc["refine_starts"]] == [s.fitness for s in on_more]
+    assert [x["tuned"] is not None for x in doc["refine_starts"]] == [k in top for k in range(3)]
+    assert [doc["refine_starts"][k]["tuned"]["fitness"]["fitness"] for k in top] == [
+        s.fitness for s in tuned
+    ]
     assert doc["refine"]["origin"] == r.refined.origin
-    if r.refined.origin > 0:
-        assert doc["best"]["line"] == to_line(r.refined.best.program)
+    assert doc["best"]["line"] == to_line(r.final.program)
+
+
+def test_one_refined_program_is_tuned_on_the_choice_starts_too():
+    vae = load_vae()
+    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=1))
+    r = run_search(vae, cfg)
+    (only,) = r.refinements
+    assert r.refined is only and only.chosen_on is not None and only.tuned is not None
+    if only.tuned.program != only.best.program:
+        assert r.final.program == only.tuned.program
+    # no tuning: the choice's score is the untuned program's
+    off = run_search(vae, replace(cfg, refine=replace(cfg.refine, tune_evals=0)))
+    assert off.refined.tuned.program == off.refined.best.program == only.best.program
+    assert off.refined.tuned.score == off.refined.chosen_on == only.chosen_on
+    assert off.final.program == (
+        only.best.program if only.best is not only.start else r.cem.best.program
+    )
 
 
 def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():
     vae = load_vae()
     cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=2, choose_per_corner=0))
     r = run_search(vae, cfg)
-    assert all(x.chosen_on is None for x in r.refinements)
+    assert all(x.chosen_on is None and x.tuned is None for x in r.refinements)
     ends = [x.best.score.fitness for x in r.refinements]
     assert r.refined is r.refinements[int(np.argmax(ends))]
     # nor when training on layouts (their episodes are slow to draw)

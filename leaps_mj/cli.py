@@ -723,7 +723,7 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-REFINE_ROUNDS, REFINE_CHAINS, REFINE_STARTS = 5, 2, 6
+REFINE_ROUNDS, REFINE_CHAINS, REFINE_STARTS, REFINE_TUNE = 5, 2, 6, 200_000
 """RefineConfig's defaults (a test holds them equal; the parser does not import the search)."""
 
 
@@ -751,6 +751,15 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         help="with --refine: programs refined, two at a time on two cores: CEM's best and the "
         "best of STARTS-1 more first-iteration populations; the end fittest on 1,024 training "
         f"starts a corner is kept (default {REFINE_STARTS})",
+    )
+    p.add_argument(
+        "--tune",
+        type=_int_in(0, 100_000_000),
+        default=REFINE_TUNE,
+        metavar="EPISODES",
+        help="with --refine: program episodes per corner for tuning the parameters of the two "
+        "fittest refined programs on those 1,024 starts a corner (CMA-ES, success first) "
+        f"before the choice (default {REFINE_TUNE}; 0: no tuning)",
     )
 
 
@@ -907,6 +916,7 @@ def _search_config(args: argparse.Namespace, method: str):
                 rounds=getattr(args, "refine", 0),
                 chains=getattr(args, "chains", REFINE_CHAINS),
                 starts=getattr(args, "starts", REFINE_STARTS),
+                tune_evals=getattr(args, "tune", REFINE_TUNE),
             ),
             fitness=fit,
             method=method,

@@ -55,7 +55,7 @@ def write_search(
             + (f"--arena {out / 'arena.json'} " if cfg.arena is not None else "")
             + (
                 f"--refine {cfg.refine.rounds} --chains {cfg.refine.chains} "
-                f"--starts {cfg.refine.starts} "
+                f"--starts {cfg.refine.starts} --tune {cfg.refine.tune_evals} "
                 if cfg.refine.rounds
                 else "--refine 0 "  # refinement is on by default
                 if who.split()[0] == "search"

@@ -244,7 +244,9 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
 
     def tiny(vae, cfg, *args, **kwargs):  # the CLI sets rounds, chains and starts; the grid and
         r = cfg.refine  # the race are the unit tests'
-        small = replace(TINY, rounds=r.rounds, chains=r.chains, starts=r.starts)
+        small = replace(
+            TINY, rounds=r.rounds, chains=r.chains, starts=r.starts, tune_evals=r.tune_evals
+        )
         return real(vae, replace(cfg, refine=small), *args, **kwargs)
 
     monkeypatch.setattr(search_mod, "run_search", tiny)
@@ -258,6 +260,8 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
         "3",
         "--starts",
         "2",
+        "--tune",
+        "64",
         "--workers",
         "2",
     )
@@ -267,7 +271,9 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     assert "# refine start 1, round 1 (chain 1):" in err
     assert "# refine start 2, round 1 (chain 1):" in err
     header = (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
-    assert "--refine 1 --chains 3 --starts 2 " in header
+    assert "--refine 1 --chains 3 --starts 2 --tune 64 " in header
+    assert doc["config"]["refine"]["tune_evals"] == 64
+    assert "(the fittest there tuned there)" in out
     assert doc["config"]["refine"]["rounds"] == 1 and doc["config"]["refine"]["chains"] == 3
     assert [x["origin"] for x in doc["refine_starts"]] == [0, 1]
     # one round: each chain's record is the shared first round
@@ -296,11 +302,13 @@ def test_kinematic_physics_finds_mujocos_program_and_is_checked_on_mujoco(tmp_pa
 
 
 def test_the_parsers_refinement_defaults_are_the_configs():
-    from leaps_mj.cli import REFINE_CHAINS, REFINE_ROUNDS, REFINE_STARTS
+    from leaps_mj.cli import REFINE_CHAINS, REFINE_ROUNDS, REFINE_STARTS, REFINE_TUNE
     from leaps_mj.search.refine import RefineConfig
 
-    assert (RefineConfig.rounds, RefineConfig.chains, RefineConfig.starts) == (
+    r = RefineConfig
+    assert (r.rounds, r.chains, r.starts, r.tune_evals) == (
         REFINE_ROUNDS,
         REFINE_CHAINS,
         REFINE_STARTS,
+        REFINE_TUNE,
     )

@@ -227,6 +227,7 @@ def _canonical_block(body: tuple[Stmt, ...], line: int) -> tuple[tuple[Stmt, ...
 # --- workers -------------------------------------------------------------------------------------
 
 _WORKER: dict = {}
+_sum = np.add.reduce
 
 
 def _init_worker(
@@ -580,7 +581,9 @@ class FitnessPool:
 
     def _summary(self, text: str, n: int) -> ProgramScore:
         rets, wins = self.runs[text]
-        ret, succ = float(rets[:n].mean()), float(wins[:n].mean())
+        # np.mean's own sums and division, without its dispatch (a round asks thousands)
+        ret = float(_sum(rets[:n]) / n)
+        succ = float(_sum(wins[:n], dtype=np.float64) / n)
         fit = ret + self.cfg.success_bonus * succ - self.cfg.token_penalty * self.tokens[text]
         return ProgramScore(fitness=fit, mean_return=ret, success_rate=succ)
 

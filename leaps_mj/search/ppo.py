@@ -326,10 +326,32 @@ def read_card(card_path: Path) -> dict[str, Any]:
     return card
 
 
+class _Inert:
+    """An optimizer for a policy that only acts (see :func:`load_sb3_policy`)."""
+
+    def __init__(self, params, lr=None, **kwargs):
+        self.state = {}
+
+    def load_state_dict(self, state, *args, **kwargs) -> None:
+        self.saved = state
+
+    def state_dict(self) -> dict:
+        return getattr(self, "saved", {})
+
+    def zero_grad(self, *args, **kwargs) -> None:
+        raise RuntimeError("this policy was loaded for acting, not training")
+
+    step = zero_grad
+
+
 def load_sb3_policy(path: str | Path, what: str):
-    """A stable-baselines3 PPO from its .zip, refused with a CheckpointError when the file is not
-    one (random bytes, truncated, another archive, a missing member)."""
+    """A stable-baselines3 PPO from its .zip for acting (``predict``), refused with a
+    CheckpointError when the file is not one (random bytes, truncated, another archive, a
+    missing member). Its optimizer is a stand-in that takes the saved state and does nothing:
+    building torch's Adam imports ``torch._dynamo`` (1.3 s of a search's start), and a policy
+    that only acts never steps it (``train-ppo --resume`` loads its checkpoint as SB3 does)."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.save_util import load_from_zip_file
 
     from leaps_mj.errors import CheckpointError
     from leaps_mj.vae.checkpoint import check_zip
@@ -344,7 +366,9 @@ def load_sb3_policy(path: str | Path, what: str):
     import pickle
 
     try:
-        return PPO.load(path, device="cpu")
+        data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
+        kwargs = dict((data or {}).get("policy_kwargs") or {}) | {"optimizer_class": _Inert}
+        return PPO.load(path, device="cpu", custom_objects={"policy_kwargs": kwargs})
     except (
         ValueError,
         KeyError,

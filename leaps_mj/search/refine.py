@@ -21,7 +21,8 @@ first round, each started by the best first rule of its own structure: which rul
 search keeps first decides where it can go, and the best first rule is often not the one that
 leads furthest. And the stage refines more than one program (``starts``, six by default, two
 at a time on two cores): CEM's best and the best of fresh populations of CEM's first
-iteration, keeping the end fittest on four times the stage's training starts. A converged
+iteration, keeping the end fittest on four times the stage's training starts once the two
+fittest there are tuned there (:func:`leaps_mj.search.search.choose`). A converged
 CEM best often leaves the rounds on a structure they cannot leave, while a rougher program of
 another structure, refined, ends well above it.
 
@@ -107,7 +108,8 @@ class RefineConfig:
     the choice's starts (``choose_per_corner``) before the choice (0: no tuning). The rounds
     tune their finalists on 64 starts a corner; tuned again on 1,024 the programs carry over
     to unseen starts better: over the same eight single-corner searches (six programs refined)
-    the held-out mean rose from 97.3% to 98.1% (lowest 95.9%). ~2 s a program."""
+    the held-out mean rose from 97.3% to 98.0%, the lowest from 95.4% to 96.7% ((0, 0) seed 0:
+    95.6% -> 98.6%). ~2 s a program for one corner."""
     tune_top: int = 2
     """Refined programs tuned so (one a worker on two cores): the fittest on the choice's starts
     before tuning. A tuning only gains, so an untuned one cannot win; over eight single-corner
@@ -116,13 +118,13 @@ class RefineConfig:
     """That tuning's initial CMA-ES step, as a fraction of each parameter's range: the programs
     are tuned already (on fewer starts), and from 0.15 one program's tuning from one seed found
     nothing better in 200,000 episodes; from 0.05 six seeds took it from 95.6% held-out to
-    97.9-98.8% (0.02-0.1 alike)."""
+    97.9-98.8% (0.02 and 0.035 alike, 0.1 96.8-99.0%)."""
     choose_success_bonus: float = 1000.0
     """The success bonus of that tuning and of the choice (the search's fitness has 20): they
     count success first. Held-out success, the yardstick, follows the success rate on the
     choice's 1,024 starts a corner closely, and the fitness with its return less so (one
-    program's tunings from five seeds: fitness 69.60-70.25 against held-out 94.8-98.3% in no
-    order, training success 96.9-99.1% in the same order as held-out)."""
+    program's tunings with the search's fitness from five seeds: fitness 69.60-70.25 against
+    held-out 94.8-98.3% in no order, success there 96.9-99.1% in nearly the held-out's)."""
     chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program

@@ -318,9 +318,7 @@ def choose(
     tune = CEMConfig(
         polish_evals=cfg.refine.tune_evals * len(cfg.goals), polish_sigma=cfg.refine.tune_sigma
     )
-    items = [
-        (refinements[k].best.program, refinements[k].chosen_on, tune, cfg.seed + k) for k in top
-    ]
+    items = [(refinements[k].best.program, tune, cfg.seed + k) for k in top]
     for k, tuned in zip(top, pool.each(_tune_item, items), strict=True):
         refinements[k].tuned = tuned
     return max((refinements[k] for k in top), key=lambda r: r.tuned.score.fitness)
@@ -328,9 +326,9 @@ def choose(
 
 def _tune_item(pool: FitnessPool, item: tuple, report: Callable) -> Found:
     """The program tuned on ``pool``'s starts (itself, with its score there, when no tuning
-    beat it)."""
-    program, score, tune, seed = item
-    return polish(Found(program, None, score), pool, tune, seed)
+    beat it). Scored here first, so that the tuning's budget goes to its candidates."""
+    program, tune, seed = item
+    return polish(Found(program, None, pool.score([program])[0]), pool, tune, seed)
 
 
 def mujoco_check(program: Program, pool: FitnessPool) -> ProgramScore:

@@ -121,3 +121,19 @@ def test_tiny_ppo_trains_resumes_loads_and_checks_its_vae(vae, tmp_path):
             resume=True,
             progress=False,
         )
+
+
+def test_a_policy_loaded_for_acting_acts_as_sb3_loads_it_and_cannot_be_trained():
+    from stable_baselines3 import PPO
+
+    from leaps_mj.search.ppo import load_sb3_policy, shipped_meta_controller_path
+
+    path = shipped_meta_controller_path()
+    ours, theirs = load_sb3_policy(path, "a meta-controller"), PPO.load(path, device="cpu")
+    obs = np.random.default_rng(0).standard_normal((8, *theirs.observation_space.shape))
+    obs = obs.astype(np.float32)
+    assert np.array_equal(
+        ours.predict(obs, deterministic=True)[0], theirs.predict(obs, deterministic=True)[0]
+    )
+    with pytest.raises(RuntimeError, match="for acting"):
+        ours.policy.optimizer.step()

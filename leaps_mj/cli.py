@@ -759,7 +759,8 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         metavar="EPISODES",
         help="with --refine: program episodes per corner for tuning the parameters of the two "
         "fittest refined programs on those 1,024 starts a corner (CMA-ES, success first) "
-        f"before the choice (default {REFINE_TUNE}; 0: no tuning)",
+        f"before the choice (default {REFINE_TUNE}; 0: no tuning, and the fittest end by the "
+        "search's own fitness is kept, as before the tuning)",
     )
 
 
@@ -917,6 +918,12 @@ def _search_config(args: argparse.Namespace, method: str):
                 chains=getattr(args, "chains", REFINE_CHAINS),
                 starts=getattr(args, "starts", REFINE_STARTS),
                 tune_evals=getattr(args, "tune", REFINE_TUNE),
+                # --tune 0: the choice as it was before the tuning, by the search's fitness
+                **(
+                    {}
+                    if getattr(args, "tune", REFINE_TUNE)
+                    else {"choose_success_bonus": fit.success_bonus}
+                ),
             ),
             fitness=fit,
             method=method,
@@ -1038,8 +1045,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     )
     print("\n".join("  " + line for line in best["text"].splitlines()))
     fit = best["fitness"]
-    refined = result.refined is not None and result.final is result.refined.best
-    n_fit = result.refined.starts if refined else len(result.pairs)
+    n_fit = result.final_starts or len(result.pairs)
     check = doc["best_mujoco_fitness"]
     print(
         f"training starts ({n_fit}): fitness {fit['fitness']:.2f}, return "

@@ -108,12 +108,13 @@ class RefineConfig:
     the choice's starts (``choose_per_corner``) before the choice (0: no tuning). The rounds
     tune their finalists on 64 starts a corner; tuned again on 1,024 the programs carry over
     to unseen starts better: over the same eight single-corner searches (six programs refined)
-    the held-out mean rose from 97.3% to 98.0%, the lowest from 95.4% to 96.7% ((0, 0) seed 0:
-    95.6% -> 98.6%). ~2 s a program for one corner."""
+    the held-out mean rose from 97.3% to 98.5%, the lowest from 95.4% to 97.1% ((0, 0) seed 0:
+    95.6% -> 97.9%). ~2 s a program for one corner."""
     tune_top: int = 2
     """Refined programs tuned so (one a worker on two cores): the fittest on the choice's starts
     before tuning. A tuning only gains, so an untuned one cannot win; over eight single-corner
-    searches with all six tuned, the one kept was always among the two fittest untuned."""
+    searches with all six tuned (from a step of 0.15), the one kept was always one of the two
+    fittest before tuning."""
     tune_sigma: float = 0.05
     """That tuning's initial CMA-ES step, as a fraction of each parameter's range: the programs
     are tuned already (on fewer starts), and from 0.15 one program's tuning from one seed found
@@ -124,7 +125,9 @@ class RefineConfig:
     count success first. Held-out success, the yardstick, follows the success rate on the
     choice's 1,024 starts a corner closely, and the fitness with its return less so (one
     program's tunings with the search's fitness from five seeds: fitness 69.60-70.25 against
-    held-out 94.8-98.3% in no order, success there 96.9-99.1% in nearly the held-out's)."""
+    held-out 94.8-98.3% in no order, success there 96.9-99.1% in nearly the held-out's). Over
+    the eight searches, tuning and choosing with the search's fitness reached 98.0% held-out on
+    average (lowest 96.7%), success first 98.5% (lowest 97.1%)."""
     chains: int = 2
     """Chains of rounds: the best ``chains`` programs of the first round (of distinct
     structures, each better than the start) are each refined on, greedily, and the best program

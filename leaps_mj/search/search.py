@@ -127,6 +127,8 @@ class SearchResult:
     """One per program refined (``RefineConfig.starts``; the first from CEM's best)."""
     polished: bool = False
     """Whether the polish changed CEM's best."""
+    final_starts: int = 0
+    """Training starts ``final``'s score is on (CEM's, or the refinement's)."""
     mujoco_score: ProgramScore | None = None
     """The final program's score on the starts its fitness was measured on, by MuJoCo: set
     when the search scored candidates with ``fitness.physics`` kinematic."""
@@ -275,6 +277,7 @@ def run_search(
         refined=refined,
         refinements=refinements,
         polished=polished,
+        final_starts=len(scored_on.pairs),
         mujoco_score=mujoco_score,
     )
     if cfg.heldout_per_corner > 0:

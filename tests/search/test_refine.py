@@ -289,10 +289,11 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
         assert r.final.program == r.refined.tuned.program
         with FitnessPool(rpairs, replace(cfg.fitness, per_corner=8), workers=1) as pool:
             assert r.final.score == pool.score([r.final.program])[0]  # the stage's starts
+        assert r.final_starts == len(rpairs)
     elif r.refined.origin > 0 or r.refined.best is not r.refined.start:
-        assert r.final is r.refined.best
+        assert r.final is r.refined.best and r.final_starts == len(rpairs)
     else:  # CEM's best, unbeaten
-        assert r.final is r.cem.best
+        assert r.final is r.cem.best and r.final_starts == len(r.pairs)
     assert all(x.origin == k for k, res in enumerate(r.refinements) for x in res.rounds)
     doc = json.loads(json.dumps(result_json(r)))
     assert [x["origin"] for x in doc["refine_starts"]] == [0, 1, 2]

@@ -312,3 +312,24 @@ def test_the_parsers_refinement_defaults_are_the_configs():
         REFINE_STARTS,
         REFINE_TUNE,
     )
+
+
+def test_tune_0_turns_the_tuning_off_and_chooses_as_before_it(tmp_path, monkeypatch):
+    import leaps_mj.search.search as search_mod
+    from leaps_mj.search.fitness import FitnessConfig
+    from leaps_mj.search.refine import RefineConfig
+
+    seen = []
+
+    def stop(vae, cfg, *args, **kwargs):
+        seen.append(cfg.refine)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(search_mod, "run_search", stop)
+    for extra in ([], ["--tune", "0"], ["--tune", "5000"]):
+        out = tmp_path / f"o{len(seen)}"
+        assert main(["search", "--goal", "1,1", "--out", str(out), "--no-progress", *extra]) == 130
+    default, off, small = seen
+    assert default == RefineConfig()
+    assert off.tune_evals == 0 and off.choose_success_bonus == FitnessConfig().success_bonus
+    assert small.tune_evals == 5000 and small.choose_success_bonus == default.choose_success_bonus

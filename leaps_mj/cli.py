@@ -1063,7 +1063,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
         if len(result.refinements) > 1 or r.tuned is not None:
             ends = ", ".join(f"{x.best.score.fitness:.2f}" for x in result.refinements)
             chosen = ""
-            if r.tuned is not None:
+            if r.chosen_on is not None:
                 on = ", ".join(
                     f"{100 * x.chosen_on.success_rate:.1f}%"
                     + (f" -> {100 * x.tuned.score.success_rate:.1f}%" if x.tuned else "")
@@ -1071,7 +1071,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
                 )
                 chosen = (
                     f"; on {cfg.refine.choose_per_corner} training starts a corner, success "
-                    f"{on} (the fittest there tuned there)"
+                    f"{on}" + (" (the fittest there tuned there)" if r.tuned is not None else "")
                 )
             print(
                 f"refined {len(result.refinements)} program"

@@ -311,11 +311,16 @@ def choose(
     """The refinement whose program is fittest on ``pool``'s starts (:func:`choice_config`)
     once the ``tune_top`` fittest there have been tuned there (``RefineConfig.tune_evals``; the
     tunings side by side in its workers, each on its own: a tuning only gains, so the others
-    cannot win); with no ``pool``, the fittest on its own starts. First of equals."""
+    cannot win; with no tuning, none is tuned); with no ``pool``, the fittest on its own
+    starts. First of equals."""
     if pool is None:
         return max(refinements, key=lambda r: r.best.score.fitness)
+    if cfg.refine.tune_evals == 0 and len(refinements) == 1:
+        return refinements[0]  # nothing to choose or tune (as before the tuning: no episodes)
     for r, on in zip(refinements, pool.score([r.best.program for r in refinements]), strict=True):
         r.chosen_on = on
+    if cfg.refine.tune_evals == 0:
+        return max(refinements, key=lambda r: r.chosen_on.fitness)
     order = sorted(range(len(refinements)), key=lambda k: -refinements[k].chosen_on.fitness)
     top = sorted(order[: cfg.refine.tune_top])
     tune = CEMConfig(

@@ -314,13 +314,19 @@ def test_one_refined_program_is_tuned_on_the_choice_starts_too():
     assert r.refined is only and only.chosen_on is not None and only.tuned is not None
     if only.tuned.program != only.best.program:
         assert r.final.program == only.tuned.program
-    # no tuning: the choice's score is the untuned program's
+    # no tuning: one program is kept as it ends, with no episodes on the choice's starts
     off = run_search(vae, replace(cfg, refine=replace(cfg.refine, tune_evals=0)))
-    assert off.refined.tuned.program == off.refined.best.program == only.best.program
-    assert off.refined.tuned.score == off.refined.chosen_on == only.chosen_on
+    assert off.refined.best.program == only.best.program
+    assert off.refined.tuned is None and off.refined.chosen_on is None
     assert off.final.program == (
         only.best.program if only.best is not only.start else r.cem.best.program
     )
+    assert off.evaluations < r.evaluations
+    # and several are chosen between untuned
+    two = run_search(vae, replace(cfg, refine=replace(cfg.refine, tune_evals=0, starts=2)))
+    assert all(x.tuned is None and x.chosen_on is not None for x in two.refinements)
+    on = [x.chosen_on.fitness for x in two.refinements]
+    assert two.refined is two.refinements[int(np.argmax(on))]
 
 
 def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():

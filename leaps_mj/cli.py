@@ -750,7 +750,7 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         default=REFINE_STARTS,
         help="with --refine: programs refined, two at a time on two cores: CEM's best and the "
         "best of STARTS-1 more first-iteration populations; the end fittest on 1,024 training "
-        f"starts a corner is kept (default {REFINE_STARTS})",
+        f"starts a corner (after --tune) is kept (default {REFINE_STARTS})",
     )
     p.add_argument(
         "--tune",

@@ -104,8 +104,9 @@ class RefineConfig:
     chosen on 1,024, 97.3% (lowest 95.4%). A few thousand episodes. (Not with ``search
     --train-on layouts``: its episodes take too long to draw.)"""
     tune_evals: int = 200_000
-    """Program episodes per corner for tuning each refined program's parameters (CMA-ES) on
-    the choice's starts (``choose_per_corner``) before the choice (0: no tuning). The rounds
+    """Program episodes per corner for tuning the parameters (CMA-ES) of the ``tune_top``
+    fittest refined programs on the choice's starts (``choose_per_corner``) before the choice
+    (0: no tuning; the choice is then on the untuned programs). The rounds
     tune their finalists on 64 starts a corner; tuned again on 1,024 the programs carry over
     to unseen starts better: over the same eight single-corner searches (six programs refined)
     the held-out mean rose from 97.3% to 98.5%, the lowest from 95.4% to 97.1% ((0, 0) seed 0:

@@ -252,8 +252,12 @@ def test_an_interrupt_during_each_ends_the_workers_at_once():
         t0 = time.perf_counter()
         with pytest.raises(KeyboardInterrupt):
             pool.each(_interrupted, ["a", "b"], stop)
-        for w in workers:
-            w.join(timeout=10)
+        # the executor's own thread reaps the killed workers too: whichever thread's waitpid
+        # loses sees "no such child" and reports the worker alive until the winner records its
+        # exit code, so liveness is polled, not read once
+        deadline = time.monotonic() + 10
+        while any(w.is_alive() for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert workers and not any(w.is_alive() for w in workers)
         assert time.perf_counter() - t0 < 30  # not the items' minute
 

@@ -90,7 +90,12 @@ WALL_THICKNESS = 0.06
 
 def _passage(rng: np.random.Generator) -> Episode:
     """Two blocks make a wall across the straight line from the start to the goal, leaving a
-    PASSAGE_GAP-wide gap (measured along the wall) where the line crosses it."""
+    gap where the line crosses it that is PASSAGE_GAP wide across the line: the line passes
+    PASSAGE_GAP / 2 from both of the gap's inner corners it runs between, so a disc driving
+    down the line has PASSAGE_GAP / 2 - radius to spare on either side at any crossing angle.
+    (The wall is axis-aligned, across the line's larger component, so the line meets it at
+    45-90 degrees; a gap PASSAGE_GAP wide along the wall left the line 0.0013-0.034 to spare
+    there, a thick wall met obliquely being narrower than its opening.)"""
     empty = Variant(obstacles=(), name="passage")
     for _ in range(1000):
         goal = _corner(rng, empty)
@@ -101,7 +106,8 @@ def _passage(rng: np.random.Generator) -> Episode:
         mx, my = (sx + gx) / 2, (sy + gy) / 2
         vertical = abs(gx - sx) >= abs(gy - sy)  # the line runs across x: a wall along y
         length = float(rng.uniform(0.15, 0.3))
-        t, g = WALL_THICKNESS / 2, PASSAGE_GAP / 2
+        t = WALL_THICKNESS / 2
+        g = passage_half_gap(gx - sx, gy - sy)
         if vertical:
             y_cross = my
             lo, hi = max(0.0, y_cross - g - length), min(1.0, y_cross + g + length)
@@ -133,6 +139,16 @@ def _passage(rng: np.random.Generator) -> Episode:
     raise RuntimeError("passage: no layout found in 1000 draws")
 
 
+def passage_half_gap(dx: float, dy: float) -> float:
+    """Half the opening, along the wall, of a passage crossed by a line of direction (dx, dy):
+    the inner corners (+-g, +-WALL_THICKNESS / 2), in the wall's frame, lie PASSAGE_GAP / 2
+    from the line. With the line at angle a to the wall, a corner's distance from it is
+    g sin a - (WALL_THICKNESS / 2) cos a."""
+    along, across = (abs(dy), abs(dx)) if abs(dx) >= abs(dy) else (abs(dx), abs(dy))
+    n = math.hypot(along, across)
+    return (PASSAGE_GAP / 2 + WALL_THICKNESS / 2 * along / n) / (across / n)
+
+
 def _box_gap(a: Box, b: Box) -> float:
     """Distance between two boxes' surfaces (0 when they touch or overlap)."""
     dx = max(abs(a.cx - b.cx) - a.hx - b.hx, 0.0)
@@ -154,7 +170,9 @@ CASES: dict[str, Case] = {
         Case("moved", "the block moved up to 0.15 and resized to 0.12-0.28 a side", _moved),
         Case("extra", "the base layout plus 1-3 boxes 0.05-0.15 a side", _extra),
         Case("big", "a 1.5 x 1.0 arena, the block in its middle, corner goals", _big),
-        Case("passage", "two blocks leave a 0.12 gap on the straight line to the goal", _passage),
+        Case(
+            "passage", "two blocks leave a 0.12 gap across the straight line to the goal", _passage
+        ),
     )
 }
 TRAIN_ON = ("corners", "goals", "layouts")

@@ -129,6 +129,23 @@ def test_shortest_paths_match_the_exact_one_obstacle_result():
     assert 40 < blocked < 150  # both kinds were exercised
 
 
+@pytest.mark.parametrize("case", ["moved", "extra", "passage"])
+def test_blocked_is_a_shortest_path_longer_than_the_straight_line(case):
+    """is_blocked asks the free space whether the straight segment is clear, without the
+    shortest path: the same answer as comparing the two lengths, on both kinds of start."""
+    from leaps_mj.search.evaluate import straight_distance
+
+    kinds = []
+    for e in episodes(case, 60, seed=11):
+        lay = e.arena.layout
+        longer = (
+            shortest_path(e.start, e.goal, lay) > straight_distance(e.start, e.goal, lay) + 1e-9
+        )
+        assert is_blocked(e.start, e.goal, lay) == longer
+        kinds.append(longer)
+    assert any(kinds) and not all(kinds)
+
+
 def test_a_path_round_a_bar_from_the_wall_matches_the_hand_computation():
     # A bar [0, 0.7] x [0.45, 0.55] grows out of the left wall: from (0.3, 0.3) to the goal
     # region [0.2, 0.4] x [0.65, 0.85] the path must go round its right end: tangent to the
@@ -181,8 +198,20 @@ def test_cases_draw_valid_reproducible_episodes(case):
     if case in ("moved", "extra", "passage"):
         assert len({e.arena for e in eps}) == 12  # a layout per episode
     if case == "passage":
+        from shapely.geometry import LineString, box
+
+        from leaps_mj.sim.cases import PASSAGE_GAP
+
         for e in eps:
             assert len(e.arena.obstacles) == 2
+            # the straight line to the goal passes the gap with PASSAGE_GAP / 2 to either
+            # side, however obliquely it meets the wall
+            line = LineString([e.start[:2], e.goal])
+            gaps = [
+                line.distance(box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy))
+                for b in e.arena.obstacles
+            ]
+            assert gaps == pytest.approx([PASSAGE_GAP / 2] * 2, abs=1e-9)
     if case == "big":
         assert eps[0].arena.size == (1.5, 1.0)
 

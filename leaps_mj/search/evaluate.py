@@ -14,7 +14,7 @@ import numpy as np
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.interpreter import MODES
 from leaps_mj.dsl.printer import to_text
-from leaps_mj.search.paths import goal_box, shortest_path_length
+from leaps_mj.search.paths import goal_box, path_map, shortest_path_length
 from leaps_mj.sim.arena import Layout, goal_distance
 from leaps_mj.sim.primitives import REWARD
 from leaps_mj.sim.rollout import SCHEMA_VERSION, rollout
@@ -106,11 +106,10 @@ def straight_distance(start: tuple[float, ...], goal: tuple[float, float], layou
 
 def is_blocked(start: tuple[float, ...], goal: tuple[float, float], layout: Layout) -> bool:
     """Whether an obstacle stands in the straight path from ``start`` to the goal region: the
-    shortest path is then a detour, longer than the straight line."""
-    return (
-        shortest_path(tuple(start), tuple(goal), layout)
-        > straight_distance(start, goal, layout) + 1e-9
-    )
+    shortest path is then a detour, longer than the straight line (or there is none). Asked of
+    the free space alone, without the shortest path's visibility graph (the same answer, tested:
+    training draws ask it of thousands of layouts)."""
+    return not path_map(layout).clear(tuple(start[:2]), tuple(goal), layout)
 
 
 FREE_GOAL_STREAM = 0xF6EE

@@ -336,13 +336,25 @@ def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():
     assert all(x.chosen_on is None and x.tuned is None for x in r.refinements)
     ends = [x.best.score.fitness for x in r.refinements]
     assert r.refined is r.refinements[int(np.argmax(ends))]
-    # nor when training on layouts (their episodes are slow to draw)
-    layouts = replace(
-        cfg,
+
+
+def test_a_search_on_layouts_tunes_and_chooses_on_more_layout_episodes():
+    """The choice's episodes are the training streams drawn further, layouts and all."""
+    from leaps_mj.search.fitness import training_episodes
+
+    cfg = replace(
+        SMALL_SEARCH,
+        goals=LAYOUT.goals,
         fitness=FitnessConfig(per_corner=2, train_on="layouts"),
-        refine=replace(TINY, rounds=1, starts=2, per_corner=2),
+        refine=replace(TINY, rounds=1, starts=2, per_corner=2, choose_per_corner=4, tune_top=1),
     )
-    assert all(x.chosen_on is None for x in run_search(vae, layouts).refinements)
+    r = run_search(load_vae(), cfg)
+    assert all(x.chosen_on is not None for x in r.refinements)
+    assert sum(x.tuned is not None for x in r.refinements) == 1
+    more = choice_config(cfg)
+    pairs, arenas = training_episodes(LAYOUT, cfg.goals, more)
+    assert len(pairs) == 16 and {v.name for v in arenas if v} >= {"moved", "extra", "passage"}
+    assert pairs[:8] == training_episodes(LAYOUT, cfg.goals, replace(more, per_corner=2))[0]
 
 
 def test_every_rule_can_be_pruned_to_either_branch():

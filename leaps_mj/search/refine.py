@@ -101,8 +101,10 @@ class RefineConfig:
     of several there is partly the luckiest, and refining more programs gained little: over
     eight single-corner searches from the shipped weights, chosen on the stage's 256 starts a
     corner, six programs refined reached 96.3% held-out on average (lowest 92.1%), four 96.2%;
-    chosen on 1,024, 97.3% (lowest 95.4%). A few thousand episodes. (Not with ``search
-    --train-on layouts``: its episodes take too long to draw.)"""
+    chosen on 1,024, 97.3% (lowest 95.4%). A few thousand episodes. With ``search --train-on
+    layouts`` they are layout episodes too (4,096: ~25 s to draw and build), and tuning there
+    lifted the seed-0 program from 92.4 / 90.8 / 68.4 / 94.8% to 95.2 / 98.8 / 79.2 / 99.2% on
+    the goals / moved / extra / big cases, and from 94.9% to 99.5% on the base corners."""
     tune_evals: int = 200_000
     """Program episodes per corner for tuning the parameters (CMA-ES) of the ``tune_top``
     fittest refined programs on the choice's starts (``choose_per_corner``) before the choice

@@ -129,7 +129,7 @@ def test_shortest_paths_match_the_exact_one_obstacle_result():
     assert 40 < blocked < 150  # both kinds were exercised
 
 
-@pytest.mark.parametrize("case", ["moved", "extra", "passage"])
+@pytest.mark.parametrize("case", ["goals", "moved", "extra", "passage"])
 def test_blocked_is_a_shortest_path_longer_than_the_straight_line(case):
     """is_blocked asks the free space whether the straight segment is clear, without the
     shortest path: the same answer as comparing the two lengths, on both kinds of start."""

@@ -1069,9 +1069,14 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
                     + (f" -> {100 * x.tuned.score.success_rate:.1f}%" if x.tuned else "")
                     for x in result.refinements
                 )
-                chosen = (
-                    f"; on {cfg.refine.choose_per_corner} training starts a corner, success "
-                    f"{on}" + (" (the fittest there tuned there)" if r.tuned is not None else "")
+                n = cfg.refine.choose_per_corner
+                where = (  # layouts and goals draw per_corner x 4 episodes from the cases
+                    f"{n} training starts a corner"
+                    if cfg.fitness.train_on == "corners"
+                    else f"{4 * n} training episodes"
+                )
+                chosen = f"; on {where}, success {on}" + (
+                    " (the fittest there tuned there)" if r.tuned is not None else ""
                 )
             print(
                 f"refined {len(result.refinements)} program"
@@ -1086,7 +1091,8 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
             )
         print(
             f"refinement: {rounds} rounds on {chains} chains, {r.evaluations} program episodes on "
-            f"{r.starts} training starts, fitness {r.start.score.fitness:.2f} -> "
+            f"{r.starts} training {'starts' if cfg.fitness.train_on == 'corners' else 'episodes'}"
+            f", fitness {r.start.score.fitness:.2f} -> "
             f"{r.best.score.fitness:.2f} there"
             + (
                 f" (pruned from {len(r.start.program)} to {len(r.pruned.program)} tokens first)"

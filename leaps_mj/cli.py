@@ -1058,6 +1058,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     )
     if result.refined is not None:
         r = result.refined
+        corners = cfg.fitness.train_on == "corners"
         chains = len({x.chain for x in r.rounds})
         rounds = len({(x.chain, x.round) for x in r.rounds if x.round > 0}) + 1
         if len(result.refinements) > 1 or r.tuned is not None:
@@ -1070,11 +1071,8 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
                     for x in result.refinements
                 )
                 n = cfg.refine.choose_per_corner
-                where = (  # layouts and goals draw per_corner x 4 episodes from the cases
-                    f"{n} training starts a corner"
-                    if cfg.fitness.train_on == "corners"
-                    else f"{4 * n} training episodes"
-                )
+                # layouts and goals draw per_corner x 4 episodes from the cases
+                where = f"{n} training starts a corner" if corners else f"{4 * n} training episodes"
                 chosen = f"; on {where}, success {on}" + (
                     " (the fittest there tuned there)" if r.tuned is not None else ""
                 )
@@ -1091,8 +1089,8 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
             )
         print(
             f"refinement: {rounds} rounds on {chains} chains, {r.evaluations} program episodes on "
-            f"{r.starts} training {'starts' if cfg.fitness.train_on == 'corners' else 'episodes'}"
-            f", fitness {r.start.score.fitness:.2f} -> "
+            f"{r.starts} training {'starts' if corners else 'episodes'}, fitness "
+            f"{r.start.score.fitness:.2f} -> "
             f"{r.best.score.fitness:.2f} there"
             + (
                 f" (pruned from {len(r.start.program)} to {len(r.pruned.program)} tokens first)"

@@ -78,21 +78,24 @@ class PathMap:
         dist = nx.single_source_dijkstra_path_length(g, sink, weight="weight")
         return np.array([dist.get(k, math.inf) for k in range(len(self.nodes))])
 
+    @staticmethod
+    def _segment(start: tuple[float, float], goal: tuple[float, float], layout: Layout) -> tuple:
+        """The goal box, ``start`` and its nearest point of the box."""
+        box = goal_box(goal, layout)
+        s = np.asarray(start, float)
+        return box, s, np.clip(s, box[:2], box[2:])
+
     def clear(self, start: tuple[float, float], goal: tuple[float, float], layout: Layout) -> bool:
         """Whether the straight segment from ``start`` to its nearest point of the goal region
         stays in the free space: then it is the shortest path (:meth:`shortest` returns its
         length), else every path is longer."""
-        box = goal_box(goal, layout)
-        s = np.asarray(start, float)
-        return bool(self.sees(s, np.clip(s, box[:2], box[2:]))[0])
+        _, s, q = self._segment(start, goal, layout)
+        return bool(self.sees(s, q)[0])
 
     def shortest(
         self, start: tuple[float, float], goal: tuple[float, float], layout: Layout
     ) -> float:
-        box = goal_box(goal, layout)
-        s = np.asarray(start, float)
-        lo, hi = np.array(box[:2]), np.array(box[2:])
-        q = np.clip(s, lo, hi)
+        box, s, q = self._segment(start, goal, layout)
         if self.sees(s, q)[0]:
             return float(np.hypot(*(q - s)))
         h = self.to_goal(box)

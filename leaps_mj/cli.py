@@ -1109,6 +1109,163 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     print(f"outputs in {out}/")
 
 
+# --- tune -------------------------------------------------------------------------------------
+
+
+def _add_tune(p: argparse.ArgumentParser) -> None:
+    from leaps_mj.search.tune import DEFAULT_BUDGET
+
+    p.add_argument("file", help="program file: the structure to keep, its numbers a first guess")
+    p.add_argument(
+        "--out", required=True, type=_out_file(".prog"), help="the tuned program (.prog)"
+    )
+    p.add_argument(
+        "--goal", default="all", metavar="X,Y|all", help="corners trained on (default all)"
+    )
+    p.add_argument(
+        "--arena",
+        default=None,
+        metavar="FILE",
+        help="with --train-on corners: an arena variant (.json or .toml; docs/task.md)",
+    )
+    p.add_argument(
+        "--train-on",
+        choices=("corners", "goals", "layouts"),
+        default="corners",
+        help="training episodes, as search draws them: the arena's corners (default), goals "
+        "anywhere, or every generalisation case in turn",
+    )
+    p.add_argument(
+        "--per-corner",
+        type=_int_in(1, 100_000),
+        default=1024,
+        help="training starts a corner (x 4 episodes on goals or layouts; default 1024)",
+    )
+    p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
+    p.add_argument(
+        "--budget",
+        type=_positive,
+        default=DEFAULT_BUDGET,
+        help=f"program episodes the tuning may spend (default {DEFAULT_BUDGET:,})",
+    )
+    p.add_argument(
+        "--sigma",
+        type=_float_in(0.0, 1.0, lo_open=True),
+        default=0.1,
+        help="CMA-ES's first step, as a fraction of each parameter's range (default 0.1)",
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="seeds the training episodes and CMA-ES")
+    p.add_argument("--workers", type=_workers, default=0, help="processes (default: one per core)")
+    p.add_argument("--json", action="store_true", help="one JSON document on stdout")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import replace
+
+    from leaps_mj.atomic import write_text
+    from leaps_mj.search.tune import TuneConfig, run_tune
+
+    program = _read_program(args.file)
+    out = Path(args.out)
+    if out.exists():
+        raise UsageError(f"leaps-mj tune: --out {out}: exists; choose another file")
+    arena_file, args.arena = args.arena, None
+    if arena_file is not None:  # read here so that the header can name the file
+        try:
+            args.arena = _arena_file(arena_file)
+        except argparse.ArgumentTypeError as e:
+            raise UsageError(f"leaps-mj tune: argument --arena: {e}") from None
+    goals = _corners(args)
+    if args.train_on != "corners" and args.arena is not None:
+        raise UsageError(
+            f"leaps-mj tune: --train-on {args.train_on} draws its own layouts and goals; "
+            "--arena goes with --train-on corners"
+        )
+    try:
+        fitness = replace(
+            TuneConfig(goals=goals).fitness,
+            per_corner=args.per_corner,
+            mode=args.mode,
+            train_on=args.train_on,
+        )
+        cfg = TuneConfig(
+            goals=goals,
+            fitness=fitness,
+            budget=args.budget,
+            sigma=args.sigma,
+            seed=args.seed,
+            workers=args.workers,
+            arena=args.arena,
+        )
+    except ValueError as e:
+        raise UsageError(f"leaps-mj tune: {e}") from e
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.budget, unit="ep", unit_scale=True, desc="tune", file=sys.stderr)
+
+    def on_progress(best: float, used: int) -> None:
+        if bar is not None:
+            bar.update(min(used, cfg.budget) - bar.n)
+            bar.set_postfix(best=f"{best:.2f}")
+
+    try:
+        result = run_tune(program, cfg, on_progress)
+    except ValueError as e:  # a program without numbers
+        raise UsageError(f"{args.file}: {e}") from e
+    finally:
+        if bar is not None:
+            bar.close()
+    who = f"leaps-mj tune {args.file} --train-on {args.train_on} --seed {args.seed}"
+    for flag, value, default in (
+        ("--goal", args.goal, "all"),
+        ("--arena", arena_file, None),
+        ("--per-corner", args.per_corner, 1024),
+        ("--mode", args.mode, "cyclic"),
+        ("--budget", args.budget, _DEFAULT_TUNE_BUDGET),
+        ("--sigma", args.sigma, 0.1),
+    ):
+        if value != default:
+            who += f" {flag} {value}"
+    b, a = result.before, result.after
+    judge = (
+        f"leaps-mj generalise {out} --per-case 250 --seed 0"
+        if args.train_on != "corners"
+        else f"leaps-mj eval {out} --mode {args.mode} --per-corner 1000 --seed 1000000"
+        + ("" if arena_file is None else f" --arena {arena_file}")
+    )
+    header = [
+        f"# tuned by: {who}",
+        f"# CMA-ES on {result.episodes} training episodes, {result.parameters} parameters, the "
+        f"structure as written: training success {100 * b.success_rate:.1f}% -> "
+        f"{100 * a.success_rate:.1f}% ({result.evaluations} program episodes, "
+        f"{result.seconds:.0f} s)",
+        f"# judge it on episodes it never saw: {judge}",
+    ]
+    write_text(out, "\n".join(header) + "\n" + to_text(result.program))
+    if args.json:
+        print(json.dumps(result.to_json(cfg, args.file)))
+        return 0
+    print(f"program ({args.mode} mode, {result.parameters} parameters tuned):")
+    print("\n".join("  " + line for line in to_text(result.program).splitlines()))
+    print(
+        f"training episodes ({result.episodes}): success {100 * b.success_rate:.1f}% -> "
+        f"{100 * a.success_rate:.1f}%, fitness {b.fitness:.2f} -> {a.fitness:.2f}"
+        + ("" if result.program is not program else " (no candidate beat the program as written)")
+    )
+    print(f"{result.evaluations} program episodes, {result.seconds:.1f}s")
+    print(f"judge it on episodes it never saw: {judge}")
+    print(f"written: {out}", file=sys.stderr)
+    return 0
+
+
+_DEFAULT_TUNE_BUDGET = 10_000_000
+"""search.tune.DEFAULT_BUDGET (a test holds them equal), for the header's option list."""
+
+
 # --- demo -------------------------------------------------------------------------------------
 
 
@@ -1457,6 +1614,11 @@ COMMANDS: dict[str, Command] = {
         "find a program: CEM in latent space from the meta-controller",
         _add_search,
         _cmd_search,
+    ),
+    "tune": (
+        "tune a program's numbers on a search's training episodes, its structure as written",
+        _add_tune,
+        _cmd_tune,
     ),
     "baseline": (
         "run a baseline under the search's budget and yardstick",

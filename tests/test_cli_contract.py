@@ -153,6 +153,10 @@ def test_strict_parser_messages(tmp_path, capsys, text, message):
         (["search", "--goal", "all", "--out", "o", "--train-on", "mazes"], "--train-on"),
         (["search", "--goal", "all", "--out", "o", "--arena", "none.json"], "--arena"),
         (["demo", "--out", "o", "--arena", "arena.xml"], "--arena"),
+        (["tune", str(SEEK), "--out", "t.prog", "--budget", "0"], "--budget"),
+        (["tune", str(SEEK), "--out", "t.prog", "--sigma", "0"], "--sigma"),
+        (["tune", str(SEEK), "--out", "t.txt"], "--out"),
+        (["tune", str(SEEK), "--out", "t.prog", "--train-on", "mazes"], "--train-on"),
     ],
 )
 def test_bad_values_are_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, option):

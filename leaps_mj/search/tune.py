@@ -1,0 +1,115 @@
+"""Tuning a program's numbers with its structure fixed: a person writes the structure (which
+conditions, in which order, which actions), CMA-ES finds the parameters on a search's training
+episodes, success counted first, as the search tunes its own refined programs."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.printer import to_text
+from leaps_mj.search.cem import CEMConfig, Found, parameter_units, polish
+from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_episodes
+from leaps_mj.sim.variants import BASE, Variant
+
+DEFAULT_BUDGET = 10_000_000
+"""Program episodes: ~2,400 candidates on 4,096 episodes, ~3 min on 2 cores."""
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    goals: tuple[tuple[float, float], ...]
+    """The corners trained on with ``train_on`` corners (each draws ``per_corner`` starts)."""
+    fitness: FitnessConfig = field(
+        default_factory=lambda: FitnessConfig(per_corner=1024, success_bonus=1000.0)
+    )
+    """The training episodes and the fitness: by default the search's choice (1,024 training
+    starts a corner, 4,096 episodes on goals or layouts; success first)."""
+    budget: int = DEFAULT_BUDGET
+    """Program episodes the tuning may spend (it also stops when CMA-ES converges)."""
+    sigma: float = 0.1
+    """CMA-ES's first step, in units of each parameter's range."""
+    seed: int = 0
+    """Seeds the training episodes (through ``fitness``) and CMA-ES."""
+    workers: int = 0
+    arena: Variant | None = None
+    """With ``train_on`` corners: the arena variant trained in (None: the packaged arena)."""
+
+    def __post_init__(self) -> None:
+        if not self.goals:
+            raise ValueError("tuning needs at least one goal corner")
+        if self.budget < 1:
+            raise ValueError(f"budget must be >= 1 program episode, got {self.budget}")
+        if not 0.0 < self.sigma <= 1.0:
+            raise ValueError(f"sigma must be in (0, 1], got {self.sigma}")
+        if self.fitness.seed != self.seed:
+            object.__setattr__(self, "fitness", replace(self.fitness, seed=self.seed))
+
+
+@dataclass
+class TuneResult:
+    program: Program
+    """The tuned program (the input itself when no candidate beat it)."""
+    before: ProgramScore
+    after: ProgramScore
+    episodes: int
+    """Training episodes: ``per_corner`` x corners (x 4 on goals or layouts)."""
+    evaluations: int
+    """Program episodes run."""
+    seconds: float
+    parameters: int
+
+    def to_json(self, cfg: TuneConfig, source: str) -> dict[str, Any]:
+        return {
+            "schema_version": 1,
+            "source": source,
+            "program": to_text(self.program),
+            "config": {
+                "goals": [list(g) for g in cfg.goals],
+                "fitness": asdict(cfg.fitness),
+                "budget": cfg.budget,
+                "sigma": cfg.sigma,
+                "seed": cfg.seed,
+                "arena": cfg.arena.to_dict() if cfg.arena is not None else None,
+            },
+            "parameters": self.parameters,
+            "episodes": self.episodes,
+            "before": asdict(self.before),
+            "after": asdict(self.after),
+            "evaluations": self.evaluations,
+            "seconds": round(self.seconds, 1),
+        }
+
+
+def run_tune(
+    program: Program, cfg: TuneConfig, progress: Callable[[float, int], None] | None = None
+) -> TuneResult:
+    """Tunes every number of ``program`` (CMA-ES within the parameters' ranges) on the training
+    episodes of ``cfg``; the structure stays as written.
+
+    Raises:
+        ValueError: the program has no number to tune.
+    """
+    n = parameter_units(program).size
+    if n == 0:
+        raise ValueError("the program has no parameter to tune")
+    t0 = time.perf_counter()
+    layout = (cfg.arena or BASE).layout
+    pairs, arenas = training_episodes(layout, cfg.goals, cfg.fitness, cfg.arena)
+    with FitnessPool(pairs, cfg.fitness, cfg.workers, arenas) as pool:
+        before = pool.score([program])[0]
+        polish_cfg = CEMConfig(polish_evals=cfg.budget, polish_sigma=cfg.sigma)
+        found = polish(Found(program, None, before), pool, polish_cfg, cfg.seed, progress)
+        evaluations = pool.evaluations
+    return TuneResult(
+        program=found.program,
+        before=before,
+        after=found.score,
+        episodes=len(pairs),
+        evaluations=evaluations,
+        seconds=time.perf_counter() - t0,
+        parameters=n,
+    )

@@ -1164,7 +1164,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     import json
     from dataclasses import replace
 
-    from leaps_mj.atomic import write_text
+    from leaps_mj.atomic import staged
     from leaps_mj.search.tune import TuneConfig, run_tune
 
     program = _read_program(args.file)
@@ -1245,7 +1245,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         f"{result.seconds:.0f} s)",
         f"# judge it on episodes it never saw: {judge}",
     ]
-    write_text(out, "\n".join(header) + "\n" + to_text(result.program))
+    with staged([out]) as (tmp,):  # the folder above made if missing
+        tmp.write_text("\n".join(header) + "\n" + to_text(result.program), encoding="utf-8")
     if args.json:
         print(json.dumps(result.to_json(cfg, args.file)))
         return 0

@@ -38,7 +38,7 @@ def _tune(sketch, out, *extra):
 
 
 def test_tune_keeps_the_structure_and_gains_on_its_training_episodes(sketch, tmp_path, capsys):
-    out = tmp_path / "tuned.prog"
+    out = tmp_path / "new" / "tuned.prog"  # a folder made for it
     assert _tune(sketch, out, "--json") == 0
     doc = json.loads(capsys.readouterr().out)
     tuned = parse(out.read_text(), str(out))  # the file reads back strictly, header and all

@@ -1178,10 +1178,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         except argparse.ArgumentTypeError as e:
             raise UsageError(f"leaps-mj tune: argument --arena: {e}") from None
     goals = _corners(args)
-    if args.train_on != "corners" and args.arena is not None:
+    if args.train_on != "corners" and (args.arena is not None or args.goal != "all"):
+        option = "--arena" if args.arena is not None else "--goal"
         raise UsageError(
             f"leaps-mj tune: --train-on {args.train_on} draws its own layouts and goals; "
-            "--arena goes with --train-on corners"
+            f"{option} goes with --train-on corners"
         )
     try:
         fitness = replace(

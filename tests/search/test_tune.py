@@ -98,11 +98,14 @@ def test_a_program_with_nothing_to_tune_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "t.prog").exists()
 
 
-def test_layouts_refuse_an_arena(sketch, tmp_path, capsys):
+def test_layouts_and_goals_refuse_an_arena_and_a_corner(sketch, tmp_path, capsys):
     arena = tmp_path / "a.json"
     arena.write_text(json.dumps({"obstacles": []}))
     assert _tune(sketch, tmp_path / "t.prog", "--train-on", "layouts", "--arena", str(arena)) == 2
     assert "--arena goes with --train-on corners" in _one_line(capsys)
+    assert _tune(sketch, tmp_path / "t.prog", "--train-on", "goals", "--goal", "1,1") == 2
+    assert "--goal goes with --train-on corners" in _one_line(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "sketch.prog"]
 
 
 def test_a_bad_arena_file_names_the_option(sketch, tmp_path, capsys):

@@ -1112,9 +1112,11 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
 # --- tune -------------------------------------------------------------------------------------
 
 
-def _add_tune(p: argparse.ArgumentParser) -> None:
-    from leaps_mj.search.tune import DEFAULT_BUDGET
+_DEFAULT_TUNE_BUDGET = 10_000_000
+"""search.tune.DEFAULT_BUDGET (a test holds them equal; the parser does not import the search)."""
 
+
+def _add_tune(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="program file: the structure to keep, its numbers a first guess")
     p.add_argument(
         "--out", required=True, type=_out_file(".prog"), help="the tuned program (.prog)"
@@ -1145,8 +1147,8 @@ def _add_tune(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--budget",
         type=_positive,
-        default=DEFAULT_BUDGET,
-        help=f"program episodes the tuning may spend (default {DEFAULT_BUDGET:,})",
+        default=_DEFAULT_TUNE_BUDGET,
+        help=f"program episodes the tuning may spend (default {_DEFAULT_TUNE_BUDGET:,})",
     )
     p.add_argument(
         "--sigma",
@@ -1232,12 +1234,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         if value != default:
             who += f" {flag} {value}"
     b, a = result.before, result.after
-    judge = (
-        f"leaps-mj generalise {out} --per-case 250 --seed 0"
-        if args.train_on != "corners"
-        else f"leaps-mj eval {out} --mode {args.mode} --per-corner 1000 --seed 1000000"
-        + ("" if arena_file is None else f" --arena {arena_file}")
-    )
+    if args.train_on != "corners":
+        judge = f"leaps-mj generalise {out} --per-case 250 --seed 0"
+        judge += "" if args.mode == "cyclic" else f" --mode {args.mode}"
+    else:
+        judge = f"leaps-mj eval {out} --mode {args.mode} --per-corner 1000 --seed 1000000"
+        judge += "" if args.goal == "all" else f" --goal {args.goal}"
+        judge += "" if arena_file is None else f" --arena {arena_file}"
     header = [
         f"# tuned by: {who}",
         f"# CMA-ES on {result.episodes} training episodes, {result.parameters} parameters, the "
@@ -1262,10 +1265,6 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     print(f"judge it on episodes it never saw: {judge}")
     print(f"written: {out}", file=sys.stderr)
     return 0
-
-
-_DEFAULT_TUNE_BUDGET = 10_000_000
-"""search.tune.DEFAULT_BUDGET (a test holds them equal), for the header's option list."""
 
 
 # --- demo -------------------------------------------------------------------------------------

@@ -76,6 +76,16 @@ def test_tune_on_layouts_trains_on_the_cases(sketch, tmp_path, capsys):
     assert "--train-on layouts" in out.read_text().splitlines()[0]
 
 
+def test_the_judging_command_names_the_corner_trained_on(sketch, tmp_path, capsys):
+    out = tmp_path / "t.prog"
+    assert _tune(sketch, out, "--goal", "1,0", "--per-corner", "8") == 0
+    assert "training episodes (8): success" in capsys.readouterr().out
+    judge = out.read_text().splitlines()[2]
+    assert judge.endswith(
+        f"leaps-mj eval {out} --mode cyclic --per-corner 1000 --seed 1000000 --goal 1,0"
+    )
+
+
 def _one_line(capsys) -> str:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err

@@ -13,6 +13,7 @@ from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.search.cem import CEMConfig, Found, parameter_units, polish
 from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_episodes
+from leaps_mj.search.refine import RefineConfig
 from leaps_mj.sim.variants import BASE, Variant
 
 DEFAULT_BUDGET = 10_000_000
@@ -24,10 +25,14 @@ class TuneConfig:
     goals: tuple[tuple[float, float], ...]
     """The corners trained on with ``train_on`` corners (each draws ``per_corner`` starts)."""
     fitness: FitnessConfig = field(
-        default_factory=lambda: FitnessConfig(per_corner=1024, success_bonus=1000.0)
+        default_factory=lambda: FitnessConfig(
+            per_corner=RefineConfig.choose_per_corner,
+            success_bonus=RefineConfig.choose_success_bonus,
+        )
     )
-    """The training episodes and the fitness: by default the search's choice (1,024 training
-    starts a corner, 4,096 episodes on goals or layouts; success first)."""
+    """The training episodes and the fitness: by default those the search chooses and tunes its
+    refined programs on (1,024 training starts a corner, 4,096 episodes on goals or layouts;
+    success first)."""
     budget: int = DEFAULT_BUDGET
     """Program episodes the tuning may spend (it also stops when CMA-ES converges)."""
     sigma: float = 0.1
@@ -56,7 +61,7 @@ class TuneResult:
     before: ProgramScore
     after: ProgramScore
     episodes: int
-    """Training episodes: ``per_corner`` x corners (x 4 on goals or layouts)."""
+    """Training episodes: ``per_corner`` x corners (``per_corner`` x 4 on goals or layouts)."""
     evaluations: int
     """Program episodes run."""
     seconds: float

@@ -885,11 +885,8 @@ def _search_config(args: argparse.Namespace, method: str):
     from leaps_mj.search.search import SearchConfig
 
     goals = _corners(args)
-    if getattr(args, "train_on", "corners") != "corners" and args.arena is not None:
-        raise UsageError(
-            f"leaps-mj {args.command}: --train-on {args.train_on} draws its own layouts and "
-            "goals; --arena goes with --train-on corners"
-        )
+    if args.arena is not None:
+        _corners_only(args, "--arena")
     cem_over = {
         "iterations": args.iterations,
         "population": args.population,
@@ -934,6 +931,17 @@ def _search_config(args: argparse.Namespace, method: str):
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj {args.command}: {e}") from e
+
+
+def _corners_only(args: argparse.Namespace, option: str) -> None:
+    """Refuses ``option`` (given) unless training is on the corners: goals and layouts draw
+    their own layouts and goals."""
+    train_on = getattr(args, "train_on", "corners")
+    if train_on != "corners":
+        raise UsageError(
+            f"leaps-mj {args.command}: --train-on {train_on} draws its own layouts and goals; "
+            f"{option} goes with --train-on corners"
+        )
 
 
 def _check_out(out: Path) -> None:
@@ -1114,6 +1122,13 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
 
 _DEFAULT_TUNE_BUDGET = 10_000_000
 """search.tune.DEFAULT_BUDGET (a test holds them equal; the parser does not import the search)."""
+_TUNE_DEFAULTS = {
+    "per_corner": 1024,
+    "mode": "cyclic",
+    "budget": _DEFAULT_TUNE_BUDGET,
+    "sigma": 0.1,
+}
+"""Defaults of tune's options that shape the program: the header names those set otherwise."""
 
 
 def _add_tune(p: argparse.ArgumentParser) -> None:
@@ -1140,20 +1155,20 @@ def _add_tune(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--per-corner",
         type=_int_in(1, 100_000),
-        default=1024,
+        default=_TUNE_DEFAULTS["per_corner"],
         help="training starts a corner (x 4 episodes on goals or layouts; default 1024)",
     )
-    p.add_argument("--mode", choices=("once", "cyclic"), default="cyclic")
+    p.add_argument("--mode", choices=("once", "cyclic"), default=_TUNE_DEFAULTS["mode"])
     p.add_argument(
         "--budget",
         type=_positive,
-        default=_DEFAULT_TUNE_BUDGET,
+        default=_TUNE_DEFAULTS["budget"],
         help=f"program episodes the tuning may spend (default {_DEFAULT_TUNE_BUDGET:,})",
     )
     p.add_argument(
         "--sigma",
         type=_float_in(0.0, 1.0, lo_open=True),
-        default=0.1,
+        default=_TUNE_DEFAULTS["sigma"],
         help="CMA-ES's first step, as a fraction of each parameter's range (default 0.1)",
     )
     p.add_argument("--seed", type=_seed, default=0, help="seeds the training episodes and CMA-ES")
@@ -1167,7 +1182,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from leaps_mj.atomic import staged
-    from leaps_mj.search.tune import TuneConfig, run_tune
+    from leaps_mj.search.tune import TuneConfig, default_fitness, run_tune
 
     program = _read_program(args.file)
     out = Path(args.out)
@@ -1180,25 +1195,22 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         except argparse.ArgumentTypeError as e:
             raise UsageError(f"leaps-mj tune: argument --arena: {e}") from None
     goals = _corners(args)
-    if args.train_on != "corners" and (args.arena is not None or args.goal != "all"):
-        option = "--arena" if args.arena is not None else "--goal"
-        raise UsageError(
-            f"leaps-mj tune: --train-on {args.train_on} draws its own layouts and goals; "
-            f"{option} goes with --train-on corners"
-        )
+    for option, given in (("--arena", args.arena is not None), ("--goal", args.goal != "all")):
+        if given:
+            _corners_only(args, option)
     try:
         fitness = replace(
-            TuneConfig(goals=goals).fitness,
+            default_fitness(),
             per_corner=args.per_corner,
             mode=args.mode,
             train_on=args.train_on,
+            seed=args.seed,
         )
         cfg = TuneConfig(
             goals=goals,
             fitness=fitness,
             budget=args.budget,
             sigma=args.sigma,
-            seed=args.seed,
             workers=args.workers,
             arena=args.arena,
         )
@@ -1223,16 +1235,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     who = f"leaps-mj tune {args.file} --train-on {args.train_on} --seed {args.seed}"
-    for flag, value, default in (
-        ("--goal", args.goal, "all"),
-        ("--arena", arena_file, None),
-        ("--per-corner", args.per_corner, 1024),
-        ("--mode", args.mode, "cyclic"),
-        ("--budget", args.budget, _DEFAULT_TUNE_BUDGET),
-        ("--sigma", args.sigma, 0.1),
-    ):
-        if value != default:
-            who += f" {flag} {value}"
+    who += "" if args.goal == "all" else f" --goal {args.goal}"
+    who += "" if arena_file is None else f" --arena {arena_file}"
+    for dest, default in _TUNE_DEFAULTS.items():
+        if getattr(args, dest) != default:
+            who += f" --{dest.replace('_', '-')} {getattr(args, dest)}"
     b, a = result.before, result.after
     if args.train_on != "corners":
         judge = f"leaps-mj generalise {out} --per-case 250 --seed 0"

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from leaps_mj.dsl.ast import Program
@@ -20,25 +20,26 @@ DEFAULT_BUDGET = 10_000_000
 """Program episodes: ~2,400 candidates on 4,096 episodes, ~3 min on 2 cores."""
 
 
+def default_fitness() -> FitnessConfig:
+    """The episodes and fitness the search chooses and tunes its refined programs on: 1,024
+    training starts a corner (4,096 episodes on goals or layouts), success first."""
+    return FitnessConfig(
+        per_corner=RefineConfig.choose_per_corner,
+        success_bonus=RefineConfig.choose_success_bonus,
+    )
+
+
 @dataclass(frozen=True)
 class TuneConfig:
     goals: tuple[tuple[float, float], ...]
     """The corners trained on with ``train_on`` corners (each draws ``per_corner`` starts)."""
-    fitness: FitnessConfig = field(
-        default_factory=lambda: FitnessConfig(
-            per_corner=RefineConfig.choose_per_corner,
-            success_bonus=RefineConfig.choose_success_bonus,
-        )
-    )
-    """The training episodes and the fitness: by default those the search chooses and tunes its
-    refined programs on (1,024 training starts a corner, 4,096 episodes on goals or layouts;
-    success first)."""
+    fitness: FitnessConfig = field(default_factory=default_fitness)
+    """The training episodes and the fitness (:func:`default_fitness`); its seed seeds CMA-ES
+    too."""
     budget: int = DEFAULT_BUDGET
     """Program episodes the tuning may spend (it also stops when CMA-ES converges)."""
     sigma: float = 0.1
     """CMA-ES's first step, in units of each parameter's range."""
-    seed: int = 0
-    """Seeds the training episodes (through ``fitness``) and CMA-ES."""
     workers: int = 0
     arena: Variant | None = None
     """With ``train_on`` corners: the arena variant trained in (None: the packaged arena)."""
@@ -50,8 +51,6 @@ class TuneConfig:
             raise ValueError(f"budget must be >= 1 program episode, got {self.budget}")
         if not 0.0 < self.sigma <= 1.0:
             raise ValueError(f"sigma must be in (0, 1], got {self.sigma}")
-        if self.fitness.seed != self.seed:
-            object.__setattr__(self, "fitness", replace(self.fitness, seed=self.seed))
 
 
 @dataclass
@@ -77,7 +76,6 @@ class TuneResult:
                 "fitness": asdict(cfg.fitness),
                 "budget": cfg.budget,
                 "sigma": cfg.sigma,
-                "seed": cfg.seed,
                 "arena": cfg.arena.to_dict() if cfg.arena is not None else None,
             },
             "parameters": self.parameters,
@@ -107,7 +105,7 @@ def run_tune(
     with FitnessPool(pairs, cfg.fitness, cfg.workers, arenas) as pool:
         before = pool.score([program])[0]
         polish_cfg = CEMConfig(polish_evals=cfg.budget, polish_sigma=cfg.sigma)
-        found = polish(Found(program, None, before), pool, polish_cfg, cfg.seed, progress)
+        found = polish(Found(program, None, before), pool, polish_cfg, cfg.fitness.seed, progress)
         evaluations = pool.evaluations
     return TuneResult(
         program=found.program,

@@ -657,6 +657,8 @@ def _ppo_figures(vae, run_dir: Path, card: dict, episodes: int, seed: int) -> No
 
 
 def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None:
+    from leaps_mj.sim.cases import TRAIN_ON
+
     p.add_argument("--vae", default=None, metavar="CKPT", help="VAE checkpoint (default: shipped)")
     if not baseline:
         g = p.add_mutually_exclusive_group()
@@ -669,11 +671,11 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     if not baseline:
         p.add_argument(
             "--train-on",
-            choices=("corners", "goals", "layouts"),
+            choices=TRAIN_ON,
             default="corners",
-            help="training episodes: the arena's corners (default), goals anywhere, or every "
-            "generalisation case in turn (see leaps-mj generalise); --goal then names the "
-            "corners of the held-out judgement",
+            help="training episodes: the arena's corners (default), every generalisation case "
+            "in turn (layouts) or one of them alone (see leaps-mj generalise); --goal then "
+            "names the corners of the held-out judgement",
         )
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -934,7 +936,7 @@ def _search_config(args: argparse.Namespace, method: str):
 
 
 def _corners_only(args: argparse.Namespace, option: str) -> None:
-    """Refuses ``option`` (given) unless training is on the corners: goals and layouts draw
+    """Refuses ``option`` (given) unless training is on the corners: the cases draw
     their own layouts and goals."""
     train_on = getattr(args, "train_on", "corners")
     if train_on != "corners":
@@ -1079,7 +1081,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
                     for x in result.refinements
                 )
                 n = cfg.refine.choose_per_corner
-                # layouts and goals draw per_corner x 4 episodes from the cases
+                # off the corners, training draws per_corner x 4 episodes from the cases
                 where = f"{n} training starts a corner" if corners else f"{4 * n} training episodes"
                 chosen = f"; on {where}, success {on}" + (
                     " (the fittest there tuned there)" if r.tuned is not None else ""
@@ -1132,6 +1134,8 @@ _TUNE_DEFAULTS = {
 
 
 def _add_tune(p: argparse.ArgumentParser) -> None:
+    from leaps_mj.sim.cases import TRAIN_ON
+
     p.add_argument("file", help="program file: the structure to keep, its numbers a first guess")
     p.add_argument(
         "--out", required=True, type=_out_file(".prog"), help="the tuned program (.prog)"
@@ -1147,16 +1151,16 @@ def _add_tune(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--train-on",
-        choices=("corners", "goals", "layouts"),
+        choices=TRAIN_ON,
         default="corners",
-        help="training episodes, as search draws them: the arena's corners (default), goals "
-        "anywhere, or every generalisation case in turn",
+        help="training episodes, as search draws them: the arena's corners (default), every "
+        "generalisation case in turn (layouts) or one of them alone",
     )
     p.add_argument(
         "--per-corner",
         type=_int_in(1, 100_000),
         default=_TUNE_DEFAULTS["per_corner"],
-        help="training starts a corner (x 4 episodes on goals or layouts; default 1024)",
+        help="training starts a corner (x 4 episodes off the corners; default 1024)",
     )
     p.add_argument("--mode", choices=("once", "cyclic"), default=_TUNE_DEFAULTS["mode"])
     p.add_argument(

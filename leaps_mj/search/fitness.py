@@ -63,9 +63,10 @@ class FitnessConfig:
     whose coverage a refinement asks for run in Python); ``mujoco``: by MuJoCo itself. The best
     program is scored by MuJoCo either way."""
     train_on: str = "corners"
-    """Where training episodes come from: ``corners`` (the arena's goal corners), ``goals``
-    (goal points anywhere in the free space) or ``layouts`` (every generalisation case in turn:
-    moved, extra and resized arenas, passages); see :mod:`leaps_mj.sim.cases`."""
+    """Where training episodes come from: ``corners`` (the arena's goal corners), ``layouts``
+    (every generalisation case in turn: goals anywhere, moved, extra and resized arenas,
+    passages) or one case alone by its name (``goals``: goal points anywhere in the free space;
+    ``extra``, ...); see :mod:`leaps_mj.sim.cases`."""
 
     def __post_init__(self) -> None:
         if self.per_corner < 1:
@@ -102,9 +103,10 @@ def training_episodes(
 ) -> tuple[list[Pair], list[Variant | None]]:
     """The training (goal, start) pairs and the arena of each (None: ``arena``'s, the packaged
     one when that is None too). ``corners``: :func:`training_starts` in ``layout`` (on a variant
-    with free goals, ``per_corner`` x 4 episodes each with its own free goal); ``goals`` and
-    ``layouts``: ``per_corner`` x 4 episodes of the generalisation cases from training streams,
-    cases taking turns. ``blocked_share`` of them blocked wherever the layouts have that many."""
+    with free goals, ``per_corner`` x 4 episodes each with its own free goal); ``layouts`` or a
+    case: ``per_corner`` x 4 episodes of the generalisation cases from training streams, cases
+    taking turns (one case alone: its own draws). ``blocked_share`` of them blocked wherever
+    the layouts have that many."""
     if cfg.train_on == "corners" and not (arena is not None and arena.free_goals):
         return training_starts(layout, goals, cfg), [arena] * (cfg.per_corner * len(goals))
     if cfg.train_on == "corners":

@@ -61,7 +61,7 @@ class SearchConfig:
     """Processes scoring candidates; 0: one per core."""
     arena: Variant | None = None
     """The arena variant searched and judged in (None: the packaged arena); with
-    ``fitness.train_on`` goals or layouts, training draws from the cases instead and only the
+    ``fitness.train_on`` other than corners, training draws from the cases instead and only the
     held-out judgement uses it."""
 
     def __post_init__(self) -> None:

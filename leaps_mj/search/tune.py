@@ -22,7 +22,7 @@ DEFAULT_BUDGET = 10_000_000
 
 def default_fitness() -> FitnessConfig:
     """The episodes and fitness the search chooses and tunes its refined programs on: 1,024
-    training starts a corner (4,096 episodes on goals or layouts), success first."""
+    training starts a corner (4,096 episodes off the corners), success first."""
     return FitnessConfig(
         per_corner=RefineConfig.choose_per_corner,
         success_bonus=RefineConfig.choose_success_bonus,
@@ -60,7 +60,7 @@ class TuneResult:
     before: ProgramScore
     after: ProgramScore
     episodes: int
-    """Training episodes: ``per_corner`` x corners (``per_corner`` x 4 on goals or layouts)."""
+    """Training episodes: ``per_corner`` x corners (``per_corner`` x 4 off the corners)."""
     evaluations: int
     """Program episodes run."""
     seconds: float

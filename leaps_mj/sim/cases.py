@@ -175,9 +175,9 @@ CASES: dict[str, Case] = {
         ),
     )
 }
-TRAIN_ON = ("corners", "goals", "layouts")
-"""What ``search --train-on`` draws its training episodes from: the base arena's corners, the
-``goals`` case, or every case in turn (goals and layouts)."""
+TRAIN_ON = ("corners", "layouts", *CASES)
+"""What ``search --train-on`` draws its training episodes from: the base arena's corners, every
+case in turn (``layouts``), or one case alone (``goals``, ``extra``, ...)."""
 
 
 def episodes(case: str, n: int, seed: int, stream: int = TEST_STREAM) -> list[Episode]:
@@ -189,12 +189,12 @@ def episodes(case: str, n: int, seed: int, stream: int = TEST_STREAM) -> list[Ep
 
 
 def iter_training_episodes(train_on: str, seed: int) -> Iterator[Episode]:
-    """Training episodes for ``search --train-on`` (``goals`` or ``layouts``), drawn as needed
-    from the cases' training streams; with ``layouts`` the cases take turns, so every prefix
-    holds each of them."""
+    """Training episodes for ``search --train-on`` (``layouts`` or a case's name), drawn as
+    needed from the cases' training streams; with ``layouts`` the cases take turns, so every
+    prefix holds each of them. A case's draws are the same alone as taking turns."""
     if train_on not in TRAIN_ON[1:]:
         raise ValueError(f"train_on must be one of {TRAIN_ON[1:]}, got {train_on!r}")
-    names = ["goals"] if train_on == "goals" else list(CASES)
+    names = list(CASES) if train_on == "layouts" else [train_on]
     rngs = [np.random.default_rng([seed, list(CASES).index(c), TRAIN_STREAM]) for c in names]
     for k in itertools.count():
         yield CASES[names[k % len(names)]].draw(rngs[k % len(names)])

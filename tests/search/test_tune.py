@@ -67,13 +67,14 @@ def test_the_same_seed_gives_the_same_program_and_another_seed_other_episodes(
     assert docs[0]["before"] != docs[2]["before"]  # seed 4 draws other training starts
 
 
-def test_tune_on_layouts_trains_on_the_cases(sketch, tmp_path, capsys):
+@pytest.mark.parametrize("train_on", ["layouts", "extra"])
+def test_tune_on_layouts_or_one_case_trains_on_the_cases(sketch, tmp_path, capsys, train_on):
     out = tmp_path / "t.prog"
-    assert _tune(sketch, out, "--train-on", "layouts", "--per-corner", "4") == 0
+    assert _tune(sketch, out, "--train-on", train_on, "--per-corner", "4") == 0
     text = capsys.readouterr().out
     assert "training episodes (16): success" in text
     assert f"leaps-mj generalise {out} --per-case 250 --seed 0" in text
-    assert "--train-on layouts" in out.read_text().splitlines()[0]
+    assert f"--train-on {train_on}" in out.read_text().splitlines()[0]
 
 
 def test_the_judging_command_names_the_corner_trained_on(sketch, tmp_path, capsys):

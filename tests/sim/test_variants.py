@@ -228,6 +228,17 @@ def test_training_episodes_never_meet_a_test_layout():
     )
 
 
+def test_one_case_alone_trains_on_its_own_draws():
+    alone = training_episodes("extra", 6, seed=0)
+    assert all(e.arena.name == "extra" for e in alone)
+    # the same draws as it gets taking turns with the other cases, none of them a test episode
+    turns = [e for e in training_episodes("layouts", 30, seed=0) if e.arena.name == "extra"]
+    assert alone == turns == episodes("extra", 6, 0, TRAIN_STREAM)
+    assert not {e.arena for e in alone} & {e.arena for e in episodes("extra", 40, seed=0)}
+    with pytest.raises(ValueError, match="train_on must be one of"):
+        training_episodes("corners", 2, seed=0)
+
+
 def test_eval_in_a_variant_with_free_goals():
     v = from_dict({"goals": "free"})
     report = evaluate(parse("TURN 0.3; MOVE 0.2"), EvalConfig(per_corner=3, arena=v))

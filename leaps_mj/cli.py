@@ -87,7 +87,11 @@ def _out_file(*suffixes: str) -> Callable[[str], str]:
             raise argparse.ArgumentTypeError(
                 f"{clip_text(text)!r} must end in {' or '.join(suffixes)}"
             )
-        if path.is_dir():
+        try:
+            folder = path.is_dir()
+        except OSError as e:  # e.g. a name longer than the file system allows
+            raise argparse.ArgumentTypeError(f"{clip_text(text)!r}: {e.strerror}") from e
+        if folder:
             raise argparse.ArgumentTypeError(f"{clip_text(text)!r} is a directory")
         _check_writable_dir(path.parent, argparse.ArgumentTypeError)
         return text
@@ -96,14 +100,26 @@ def _out_file(*suffixes: str) -> Callable[[str], str]:
 
 
 def _check_writable_dir(out: Path, error: type[Exception]) -> None:
-    """Raises ``error`` unless ``out`` is, or can be made, a folder this process can write."""
-    if out.exists() and not out.is_dir():
-        raise error(f"{out}: exists and is not a directory")
-    probe = out
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise error(f"{out}: cannot write there ({probe} is not a writable directory)")
+    """Raises ``error`` unless ``out`` is, or can be made, a folder this process can write. The
+    nearest folder that exists is tried with a file made and removed there: permissions alone
+    pass a pseudo file system such as /proc, and a link to a missing folder looks missing."""
+    import tempfile
+
+    clipped = str(out)  # the boundary clips the line it prints
+    try:
+        if out.exists() and not out.is_dir():
+            raise error(f"{clipped}: exists and is not a directory")
+        probe = out
+        while not probe.exists() and probe != probe.parent:
+            if probe.is_symlink():
+                raise error(f"{clipped}: cannot write there ({probe} links to a missing folder)")
+            probe = probe.parent
+        if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+            raise error(f"{clipped}: cannot write there ({probe} is not a writable directory)")
+        with tempfile.NamedTemporaryFile(dir=probe, prefix=".leaps-mj-probe-"):
+            pass
+    except OSError as e:  # a name too long, a pseudo file system, a full inode table
+        raise error(f"{clipped}: cannot write there ({e.strerror})") from e
 
 
 _PAIR_OPTIONS = ("--goal", "--start")
@@ -949,9 +965,9 @@ def _corners_only(args: argparse.Namespace, option: str) -> None:
 def _check_out(out: Path) -> None:
     """Refuses an output directory before any work starts: a result there, a file in the way,
     or no permission to create it."""
+    _check_writable_dir(out, UsageError)  # first: it also refuses names the system cannot take
     if (out / "result.json").exists():
         raise UsageError(f"{out}: holds a result already; choose another --out")
-    _check_writable_dir(out, UsageError)
 
 
 def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:

@@ -250,6 +250,25 @@ def test_run_refuses_unwritable_or_blocked_output_paths(tmp_path, capsys):
         assert "cannot write there" in one_line_error(capsys)
 
 
+def test_output_paths_the_system_cannot_take_are_refused_before_any_work(tmp_path, capsys):
+    # A link to a missing folder, a name longer than the file system allows, a pseudo file
+    # system: each used to pass the check and fail only when the result was written.
+    (tmp_path / "gone").symlink_to(tmp_path / "missing" / "folder")
+    long_name = "a" * 300
+    cases = [
+        (["run", str(SEEK), "--video", str(tmp_path / "gone" / "v.gif")], "links to a missing"),
+        (["run", str(SEEK), "--rrd", str(tmp_path / f"{long_name}.rrd")], "File name too long"),
+        (["search", "--goal", "all", "--out", str(tmp_path / long_name)], "File name too long"),
+        (["search", "--goal", "all", "--out", str(tmp_path / "gone")], "links to a missing"),
+    ]
+    if Path("/proc/self").is_dir():  # Linux: root may write there by permission, yet cannot
+        cases.append((["run", str(SEEK), "--rrd", "/proc/a.rrd"], "/proc: cannot write there"))
+    for argv, why in cases:
+        assert main(argv) == 2, argv
+        assert why in one_line_error(capsys)
+    assert files_under(tmp_path) == {"gone"}
+
+
 def test_a_failure_on_episode_two_keeps_no_video_at_all(tmp_path, capsys, monkeypatch):
     import leaps_mj.viz.render as render
 

@@ -8,7 +8,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from leaps_mj.dsl.parser import parse
@@ -823,7 +823,7 @@ def _neural_baseline(args: argparse.Namespace) -> int:
     from leaps_mj.viz.text import eval_lines
 
     out = Path(args.out)
-    _check_out(out)
+    _check_out(out, () if args.policy else ("policy.zip", "training_curve.png"))
     goals = _corners(args)
     if args.arena is not None and not args.policy:
         raise UsageError(
@@ -962,20 +962,25 @@ def _corners_only(args: argparse.Namespace, option: str) -> None:
         )
 
 
-def _check_out(out: Path) -> None:
-    """Refuses an output directory before any work starts: a result there, a file in the way,
-    or no permission to create it."""
+def _check_out(out: Path, names: Iterable[str]) -> None:
+    """Refuses an output directory before any work starts: a result there, a file of the same
+    name as one the command writes (it would be replaced), a file in the way, or no permission
+    to create it."""
     _check_writable_dir(out, UsageError)  # first: it also refuses names the system cannot take
     if (out / "result.json").exists():
         raise UsageError(f"{out}: holds a result already; choose another --out")
+    for name in names:
+        if (out / name).exists() or (out / name).is_symlink():
+            raise UsageError(f"{out}: holds {name}, which the command writes; choose another --out")
 
 
 def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
     from leaps_mj.errors import CheckpointError
+    from leaps_mj.experiments.outputs import SEARCH_FILES
     from leaps_mj.search.search import run_search
 
     out = Path(args.out)
-    _check_out(out)
+    _check_out(out, SEARCH_FILES)
     cfg = _search_config(args, method)
     vae, vae_path = _load_vae_arg(args.vae)
     mc, mc_path = None, None
@@ -1183,7 +1188,8 @@ def _add_tune(p: argparse.ArgumentParser) -> None:
         "--budget",
         type=_positive,
         default=_TUNE_DEFAULTS["budget"],
-        help=f"program episodes the tuning may spend (default {_DEFAULT_TUNE_BUDGET:,})",
+        help=f"program episodes the tuning may spend (default {_DEFAULT_TUNE_BUDGET:,}); checked "
+        "between CMA-ES rounds, so the last round may go over by one round",
     )
     p.add_argument(
         "--sigma",
@@ -1692,8 +1698,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     name = "leaps-mj"
     try:
-        args = build_parser().parse_args(argv)
+        args, unknown = build_parser().parse_known_args(argv)
         name = f"leaps-mj {args.command}"
+        if unknown:  # argparse would name the top parser; the command is the one that refuses
+            raise UsageError(f"{name}: unrecognized arguments: {clip_text(' '.join(unknown))}")
         status = COMMANDS[args.command][2](args)
         sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
         return status

@@ -13,6 +13,9 @@ from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import Trajectory, rollout
 from leaps_mj.viz import plots
 
+SEARCH_FILES = ("best.prog", "cem.png", "best.mp4", "best.rrd", "arena.json", "result.json")
+"""Every file a search may write into its folder (which of them depends on its options)."""
+
 
 def goal_arg(goals) -> str:
     """How ``--goal`` spells these goals: ``all`` or ``X,Y``."""
@@ -46,6 +49,7 @@ def write_search(
     doc = result_json(result, logged, command)
     names = ["best.prog", "cem.png"] + (["best.mp4", "best.rrd"] if video else [])
     names += ["arena.json"] if cfg.arena is not None else []
+    assert set(names) < set(SEARCH_FILES), names  # what the CLI checks before the search
     with staged([out / n for n in [*names, "result.json"]]) as tmps:
         files = dict(zip([*names, "result.json"], tmps, strict=True))
         write_text(

@@ -232,6 +232,13 @@ def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, caps
     blocker.write_text("")
     assert main(["search", "--goal", "1,1", "--out", str(blocker / "sub")]) == 2
     assert "cannot write there" in capsys.readouterr().err
+    # a folder holding a file the search would write: refused, the file kept as it was
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "best.prog").write_text("MOVE 0.2\n")
+    assert main(["search", "--goal", "1,1", "--out", str(mine)]) == 2
+    assert "holds best.prog, which the command writes" in capsys.readouterr().err
+    assert (mine / "best.prog").read_text() == "MOVE 0.2\n"
 
 
 def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatch):

@@ -99,6 +99,8 @@ def test_generalise_end_to_end_and_its_figures_are_the_suites(files, tmp_path, c
     # The table's figures are the program's on that case's episodes.
     ours, _, _ = run_case(parse(SEEK), None, episodes("extra", 3, 7), "cyclic")
     assert doc["cases"][2]["program"]["success_rate"] == summarize(ours).success_rate
+    crashed = sum(s.crashed for s in ours) / 3
+    assert doc["cases"][2]["program"]["crash_rate"] == summarize(ours).crash_rate == crashed
     assert main([*args, "--cases", "big,moved", "--no-baseline"]) == 0
     out = capsys.readouterr().out
     assert "big " in out and "moved " in out and "passage" not in out

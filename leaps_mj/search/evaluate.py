@@ -78,6 +78,8 @@ class Summary:
     blocked_success: float | None  # success rate on starts that need a detour
     median_path_ratio: float | None = None  # the same ratio's median: robust to starts that
     # begin a hair from the goal region, whose tiny shortest path inflates the mean
+    crash_rate: float | None = None  # share of episodes that ended on an obstacle; the other
+    # failures ran out of steps (or the program ended, in once mode)
 
 
 def return_bound(start: tuple[float, ...], goal: tuple[float, float]) -> float:
@@ -181,6 +183,7 @@ def summarize(scores: list[EpisodeScore]) -> Summary:
         clear_success=rate([s for s in scores if not s.blocked]),
         blocked_success=rate([s for s in scores if s.blocked]),
         median_path_ratio=float(np.median(ratios)) if ok else None,
+        crash_rate=float(np.mean([s.crashed for s in scores])) if scores else None,
     )
 
 

@@ -119,7 +119,9 @@ def demo_table(rows: Sequence, heldout_per_corner: int) -> list[str]:
 
 def generalise_table(results: Sequence, baseline: str | None) -> list[str]:
     """The generalisation suite's table: one row per case, the program beside the baseline
-    (``path``: the median over successful episodes of path length / shortest path)."""
+    (``crashed``: the share of episodes that ended on an obstacle, the rest of the failures ran
+    out of steps; ``path``: the median over successful episodes of path length / shortest
+    path)."""
 
     def pct(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f}%"
@@ -127,21 +129,21 @@ def generalise_table(results: Sequence, baseline: str | None) -> list[str]:
     def ratio(v: float | None) -> str:
         return "-" if v is None else f"{v:.2f}"
 
-    head = f"{'case':<8} {'n':>5}  {'success':>8} {'of bound':>8} {'path':>5}"
+    head = f"{'case':<8} {'n':>5}  {'success':>8} {'crashed':>7} {'of bound':>8} {'path':>5}"
     if baseline is not None:
-        head += f"  | {'PPO':>7} {'of bound':>8} {'path':>5}"
+        head += f"  | {'PPO':>7} {'crashed':>7} {'of bound':>8} {'path':>5}"
     lines = [head]
     for r in results:
         p = r.program
         line = (
-            f"{r.name:<8} {p.episodes:>5}  {pct(p.success_rate):>8} "
+            f"{r.name:<8} {p.episodes:>5}  {pct(p.success_rate):>8} {pct(p.crash_rate):>7} "
             f"{p.mean_return_fraction:>8.3f} {ratio(p.median_path_ratio):>5}"
         )
         if r.baseline is not None:
             b = r.baseline
             line += (
-                f"  | {pct(b.success_rate):>7} {b.mean_return_fraction:>8.3f} "
-                f"{ratio(b.median_path_ratio):>5}"
+                f"  | {pct(b.success_rate):>7} {pct(b.crash_rate):>7} "
+                f"{b.mean_return_fraction:>8.3f} {ratio(b.median_path_ratio):>5}"
             )
         lines.append(line)
     return lines

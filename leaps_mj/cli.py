@@ -1493,6 +1493,9 @@ def _names(text: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
         raise argparse.ArgumentTypeError(
             f"{clip_text(bad[0] if bad else text)!r} is not one of {', '.join(allowed)}"
         )
+    twice = [n for k, n in enumerate(names) if n in names[:k]]
+    if twice:  # it would run and print that case twice
+        raise argparse.ArgumentTypeError(f"{twice[0]!r} is named twice")
     return names
 
 

@@ -106,6 +106,8 @@ def test_generalise_end_to_end_and_its_figures_are_the_suites(files, tmp_path, c
     assert "big " in out and "moved " in out and "passage" not in out
     assert main([*args, "--cases", "bigger"]) == 2
     assert "'bigger' is not one of goals" in capsys.readouterr().err
+    assert main([*args, "--cases", "extra,big,extra"]) == 2
+    assert "argument --cases: 'extra' is named twice" in capsys.readouterr().err
 
 
 def test_search_trains_on_layouts_from_streams_the_suite_never_uses(tmp_path):

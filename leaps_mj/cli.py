@@ -976,11 +976,11 @@ def _check_out(out: Path, names: Iterable[str]) -> None:
 
 def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
     from leaps_mj.errors import CheckpointError
-    from leaps_mj.experiments.outputs import SEARCH_FILES
+    from leaps_mj.experiments.outputs import search_files
     from leaps_mj.search.search import run_search
 
     out = Path(args.out)
-    _check_out(out, SEARCH_FILES)
+    _check_out(out, search_files(not args.no_video, args.arena is not None))
     cfg = _search_config(args, method)
     vae, vae_path = _load_vae_arg(args.vae)
     mc, mc_path = None, None

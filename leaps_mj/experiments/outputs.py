@@ -13,8 +13,12 @@ from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import Trajectory, rollout
 from leaps_mj.viz import plots
 
-SEARCH_FILES = ("best.prog", "cem.png", "best.mp4", "best.rrd", "arena.json", "result.json")
-"""Every file a search may write into its folder (which of them depends on its options)."""
+
+def search_files(video: bool, arena: bool) -> list[str]:
+    """The files a search writes into its folder, result.json last (its presence means the
+    search is complete): the videos unless ``--no-video``, arena.json with ``--arena``."""
+    names = ["best.prog", "cem.png"] + (["best.mp4", "best.rrd"] if video else [])
+    return names + (["arena.json"] if arena else []) + ["result.json"]
 
 
 def goal_arg(goals) -> str:
@@ -47,11 +51,9 @@ def write_search(
     )
     command = eval_command(out, result) if cfg.heldout_per_corner > 0 else None
     doc = result_json(result, logged, command)
-    names = ["best.prog", "cem.png"] + (["best.mp4", "best.rrd"] if video else [])
-    names += ["arena.json"] if cfg.arena is not None else []
-    assert set(names) < set(SEARCH_FILES), names  # what the CLI checks before the search
-    with staged([out / n for n in [*names, "result.json"]]) as tmps:
-        files = dict(zip([*names, "result.json"], tmps, strict=True))
+    names = search_files(video, cfg.arena is not None)
+    with staged([out / n for n in names]) as tmps:
+        files = dict(zip(names, tmps, strict=True))
         write_text(
             files["best.prog"],
             f"# found by: leaps-mj {who} --goal {goal_arg(cfg.goals)} --seed {cfg.seed} "

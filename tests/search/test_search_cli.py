@@ -239,6 +239,12 @@ def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, caps
     assert main(["search", "--goal", "1,1", "--out", str(mine)]) == 2
     assert "holds best.prog, which the command writes" in capsys.readouterr().err
     assert (mine / "best.prog").read_text() == "MOVE 0.2\n"
+    # a file of a name the search does not write with these options is no obstacle
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "best.mp4").write_text("mine")
+    _search(other, "--no-ppo", "--no-video")
+    assert (other / "best.mp4").read_text() == "mine"
 
 
 def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatch):

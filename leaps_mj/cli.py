@@ -1703,8 +1703,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args, unknown = build_parser().parse_known_args(argv)
         name = f"leaps-mj {args.command}"
-        if unknown:  # argparse would name the top parser; the command is the one that refuses
-            raise UsageError(f"{name}: unrecognized arguments: {clip_text(' '.join(unknown))}")
+        if unknown:  # argparse names the top parser; after the command, the command refuses
+            after = unknown[0] not in argv or argv.index(unknown[0]) > argv.index(args.command)
+            who = name if after else "leaps-mj"
+            raise UsageError(f"{who}: unrecognized arguments: {clip_text(' '.join(unknown))}")
         status = COMMANDS[args.command][2](args)
         sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
         return status

@@ -60,6 +60,8 @@ def test_argparse_errors_are_one_line(capsys):
     # an option the command does not take is named with the command, not the top parser
     assert main(["generalise", str(SEEK), "--arena", "a.json", "--per-case", "1"]) == 2
     assert one_line_error(capsys) == "leaps-mj generalise: unrecognized arguments: --arena a.json"
+    assert main(["--arena=a.json", "check", str(SEEK)]) == 2  # before the command: the top's
+    assert one_line_error(capsys) == "leaps-mj: unrecognized arguments: --arena=a.json"
 
 
 def test_ctrl_c_is_130_with_one_line_and_no_output_left(tmp_path, capsys, monkeypatch):

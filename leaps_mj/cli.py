@@ -105,21 +105,20 @@ def _check_writable_dir(out: Path, error: type[Exception]) -> None:
     pass a pseudo file system such as /proc, and a link to a missing folder looks missing."""
     import tempfile
 
-    clipped = str(out)  # the boundary clips the line it prints
     try:
         if out.exists() and not out.is_dir():
-            raise error(f"{clipped}: exists and is not a directory")
+            raise error(f"{out}: exists and is not a directory")
         probe = out
         while not probe.exists() and probe != probe.parent:
             if probe.is_symlink():
-                raise error(f"{clipped}: cannot write there ({probe} links to a missing folder)")
+                raise error(f"{out}: cannot write there ({probe} links to a missing folder)")
             probe = probe.parent
         if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-            raise error(f"{clipped}: cannot write there ({probe} is not a writable directory)")
+            raise error(f"{out}: cannot write there ({probe} is not a writable directory)")
         with tempfile.NamedTemporaryFile(dir=probe, prefix=".leaps-mj-probe-"):
             pass
     except OSError as e:  # a name too long, a pseudo file system, a full inode table
-        raise error(f"{clipped}: cannot write there ({e.strerror})") from e
+        raise error(f"{out}: cannot write there ({e.strerror})") from e
 
 
 _PAIR_OPTIONS = ("--goal", "--start")

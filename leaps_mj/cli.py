@@ -822,7 +822,8 @@ def _neural_baseline(args: argparse.Namespace) -> int:
     from leaps_mj.viz.text import eval_lines
 
     out = Path(args.out)
-    _check_out(out, () if args.policy else ("policy.zip", "training_curve.png"))
+    trained = [] if args.policy else ["policy.zip", "training_curve.png"]  # beside result.json
+    _check_out(out, trained)
     goals = _corners(args)
     if args.arena is not None and not args.policy:
         raise UsageError(
@@ -861,8 +862,7 @@ def _neural_baseline(args: argparse.Namespace) -> int:
         "curve": curve,
         "heldout": doc,
     }
-    files = [] if args.policy else [out / "policy.zip", out / "training_curve.png"]
-    with staged([*files, out / "result.json"]) as tmps:  # all of them or none
+    with staged([*(out / n for n in trained), out / "result.json"]) as tmps:  # all or none
         if not args.policy:
             model.save(tmps[0])
             plots.training_curve(curve, tmps[1], "PPO on primitives")

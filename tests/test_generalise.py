@@ -188,3 +188,24 @@ def test_train_on_layouts_refuses_an_arena(files, tmp_path, capsys):
     assert main([*args, "--out", str(tmp_path / "s")]) == 2
     assert "--arena goes with --train-on corners" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_shared_failures_script_counts_what_the_suite_scores(tmp_path, capsys, monkeypatch):
+    import runpy
+    import sys
+    from pathlib import Path
+
+    seek, spin = tmp_path / "seek.prog", tmp_path / "spin.prog"
+    seek.write_text(SEEK)
+    spin.write_text("TURN 0.5\n")  # never reaches a goal: fails every episode
+    script = Path(__file__).resolve().parents[1] / "scripts" / "shared_failures.py"
+    argv = [str(script), str(seek), str(spin), "--per-case", "6", "--seed", "3"]
+    monkeypatch.setattr(sys, "argv", argv)
+    runpy.run_path(str(script), run_name="__main__")
+    out = capsys.readouterr().out.splitlines()
+    ours, _, _ = run_case(parse(SEEK), None, episodes("extra", 6, 3), "cyclic")
+    lost = sum(not s.success for s in ours)
+    assert out[0].split()[:3] == [str(lost), "of", "6"] and out[0].endswith(str(seek))
+    assert out[1].split()[:3] == ["6", "of", "6"]
+    assert out[2].split()[0] == str(lost)  # shared with a program that fails them all
+    assert out[3] == f"best of them, episode by episode: {1 - lost / 6:.1%}"

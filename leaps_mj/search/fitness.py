@@ -607,5 +607,10 @@ class FitnessPool:
     def __enter__(self) -> FitnessPool:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        # Unwinding (Ctrl-C, an error): end the workers now. A clean shutdown waits for them, and
+        # a second Ctrl-C inside that wait left the command hung after "interrupted".
+        if exc_type is not None:
+            self.kill()
+        else:
+            self.close()

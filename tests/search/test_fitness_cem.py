@@ -262,6 +262,27 @@ def test_an_interrupt_during_each_ends_the_workers_at_once():
         assert time.perf_counter() - t0 < 30  # not the items' minute
 
 
+def test_leaving_a_pool_on_an_interrupt_ends_busy_workers_without_waiting():
+    """Ctrl-C pressed twice used to hang a command after "interrupted": the pool's exit waited
+    for its workers, and the second interrupt broke that wait, leaving them running."""
+    import time
+
+    cfg = FitnessConfig(per_corner=2, seed=0)
+    pairs = training_starts(LAYOUT, LAYOUT.goals[:1], cfg)
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt), FitnessPool(pairs, cfg, workers=2) as pool:
+        busy = pool._pool.submit(time.sleep, 60)  # a worker minutes into a scoring
+        while not busy.running():
+            time.sleep(0.01)
+        workers = list(pool._pool._processes.values())
+        raise KeyboardInterrupt
+    deadline = time.monotonic() + 10
+    while any(w.is_alive() for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert workers and not any(w.is_alive() for w in workers)
+    assert time.perf_counter() - t0 < 30  # not the worker's minute
+
+
 def test_a_second_serial_pool_over_the_same_starts_reuses_what_the_first_built():
     """each() makes a pool per item: over hundreds of layouts, building their arenas again
     would cost seconds an item."""

@@ -7,8 +7,11 @@ import errno
 import math
 import os
 import re
+import signal
 import sys
-from collections.abc import Callable, Iterable
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from leaps_mj.dsl.parser import parse
@@ -1694,40 +1697,82 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Runs one command. The error boundary: a user error (``UserError``: bad text, value, path,
-    checkpoint, dataset) is one line on stderr and exit 2; Ctrl-C is one line and 130; a full
-    disk is one line and 1; anything else is a bug and keeps its traceback."""
+    """Runs one command inside the error boundary (:func:`boundary`)."""
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
-    name = "leaps-mj"
-    try:
+    name = ["leaps-mj"]  # the command's, once argparse has read it
+
+    def command() -> int:
         args, unknown = build_parser().parse_known_args(argv)
-        name = f"leaps-mj {args.command}"
+        name[0] = f"leaps-mj {args.command}"
         if unknown:  # argparse names the top parser; after the command, the command refuses
             after = unknown[0] not in argv or argv.index(unknown[0]) > argv.index(args.command)
-            who = name if after else "leaps-mj"
+            who = name[0] if after else "leaps-mj"
             raise UsageError(f"{who}: unrecognized arguments: {clip_text(' '.join(unknown))}")
-        status = COMMANDS[args.command][2](args)
-        sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
-        return status
-    except UserError as e:  # ParseError reads FILE:LINE:COL: message
-        print(_one_line(str(e)), file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"{name}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except BrokenPipeError:  # e.g. `leaps-mj run ... | head`: the reader left, not an error
-        _drop_stdout()
-        return 0
-    except OSError as e:
-        where = f" {e.filename}" if e.filename else " (stdout)"
-        if e.errno in (errno.EACCES, errno.EPERM, errno.EROFS):  # a place the user named
-            print(f"{name}: cannot write{where}: {e.strerror}", file=sys.stderr)
+        return COMMANDS[args.command][2](args)
+
+    return boundary(command, lambda: name[0])
+
+
+def boundary(body: Callable[[], int], name: Callable[[], str]) -> int:
+    """Runs ``body`` (a command, or a script's ``main``) and returns its exit status. The error
+    boundary: a user error (``UserError``: bad text, value, path, checkpoint, dataset) is one
+    line on stderr and exit 2; Ctrl-C is one line and 130; a full disk is one line and 1;
+    anything else is a bug and keeps its traceback. ``name()`` names the command in those
+    lines."""
+    with _noting_interrupts() as interrupted:
+        try:
+            status = body()
+            sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
+            return status
+        except UserError as e:  # ParseError reads FILE:LINE:COL: message
+            print(_one_line(str(e)), file=sys.stderr)
             return EXIT_USAGE
-        if e.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
-            raise
-        _drop_stdout()
-        print(f"{name}: cannot write{where}: {e.strerror}", file=sys.stderr)
-        return 1
+        except KeyboardInterrupt:
+            print(f"{name()}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except BrokenPipeError:  # e.g. `leaps-mj run ... | head`: the reader left, not an error
+            _drop_stdout()
+            return 0
+        except OSError as e:
+            where = f" {e.filename}" if e.filename else " (stdout)"
+            if e.errno in (errno.EACCES, errno.EPERM, errno.EROFS):  # a place the user named
+                print(f"{name()}: cannot write{where}: {e.strerror}", file=sys.stderr)
+                return EXIT_USAGE
+            if e.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+                raise
+            _drop_stdout()
+            print(f"{name()}: cannot write{where}: {e.strerror}", file=sys.stderr)
+            return 1
+        except Exception:
+            if not interrupted[0]:
+                raise
+            # Ctrl-C inside a native call: MuJoCo's bindings, converting arguments when it came,
+            # report it as their own error (a TypeError), not as the KeyboardInterrupt it was
+            print(f"{name()}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+@contextmanager
+def _noting_interrupts() -> Iterator[list[bool]]:
+    """Ctrl-C as Python's default handler takes it (a KeyboardInterrupt), noted in the flag
+    yielded, so that the error it surfaces as from inside a native call still reads as an
+    interrupt. Only in the main thread, and only over the default handler."""
+    noted = [False]
+    if threading.current_thread() is not threading.main_thread() or (
+        signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield noted
+        return
+
+    def note(signum, frame):
+        noted[0] = True
+        signal.default_int_handler(signum, frame)
+
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield noted
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _one_line(message: str, limit: int = 500) -> str:
@@ -1742,5 +1787,15 @@ def _drop_stdout() -> None:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
+def console() -> None:
+    """The ``leaps-mj`` executable: :func:`main`, then its status as the process's. Once a
+    command has ended on Ctrl-C, a second one is ignored while the process ends, so that it
+    cannot break the interpreter's shutdown into a traceback."""
+    status = main()
+    if status == EXIT_INTERRUPTED:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -77,6 +77,34 @@ def test_ctrl_c_is_130_with_one_line_and_no_output_left(tmp_path, capsys, monkey
     assert files_under(tmp_path) == set()
 
 
+def test_ctrl_c_that_a_native_call_turns_into_its_own_error_is_still_130(capsys, monkeypatch):
+    """MuJoCo's bindings, converting arguments when Ctrl-C comes, raise a TypeError instead of
+    the KeyboardInterrupt (seen in generalise, which builds an arena per episode)."""
+    import signal
+
+    def binding_call(args):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # the handler runs between bytecodes
+                pass
+        except KeyboardInterrupt:
+            raise TypeError("incompatible function arguments") from None
+        raise AssertionError("no interrupt came")
+
+    name, add, _ = cli.COMMANDS["check"]
+    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, binding_call))
+    assert main(["check", str(SEEK)]) == 130
+    assert one_line_error(capsys) == "leaps-mj check: interrupted"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+
+    def bug(args):  # the same error with no Ctrl-C is a bug, traceback and all
+        raise TypeError("incompatible function arguments")
+
+    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, bug))
+    with pytest.raises(TypeError):
+        main(["check", str(SEEK)])
+
+
 def test_stdout_on_a_full_device_is_one_line_not_a_traceback():
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full")

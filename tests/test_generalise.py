@@ -201,7 +201,9 @@ def test_shared_failures_script_counts_what_the_suite_scores(tmp_path, capsys, m
     script = Path(__file__).resolve().parents[1] / "scripts" / "shared_failures.py"
     argv = [str(script), str(seek), str(spin), "--per-case", "6", "--seed", "3"]
     monkeypatch.setattr(sys, "argv", argv)
-    runpy.run_path(str(script), run_name="__main__")
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(script), run_name="__main__")
+    assert done.value.code == 0
     out = capsys.readouterr().out.splitlines()
     ours, _, _ = run_case(parse(SEEK), None, episodes("extra", 6, 3), "cyclic")
     lost = sum(not s.success for s in ours)
@@ -209,3 +211,32 @@ def test_shared_failures_script_counts_what_the_suite_scores(tmp_path, capsys, m
     assert out[1].split()[:3] == ["6", "of", "6"]
     assert out[2].split()[0] == str(lost)  # shared with a program that fails them all
     assert out[3] == f"best of them, episode by episode: {1 - lost / 6:.1%}"
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["missing.prog"], "missing.prog: cannot read"),
+        (["bad.prog"], "bad.prog:1:"),
+        (["seek.prog", "--per-case", "0"], "argument --per-case: must be >= 1, got 0"),
+        (["seek.prog", "--case", "walls"], "argument --case: invalid choice: 'walls'"),
+    ],
+)
+def test_shared_failures_script_keeps_the_commands_contract(
+    tmp_path, capsys, monkeypatch, args, says
+):
+    """Bad input is one line naming what and where, and exit 2, as for every command."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    (tmp_path / "seek.prog").write_text(SEEK)
+    (tmp_path / "bad.prog").write_text("MOVE 0.1 }\n")
+    monkeypatch.chdir(tmp_path)
+    script = Path(__file__).resolve().parents[1] / "scripts" / "shared_failures.py"
+    monkeypatch.setattr(sys, "argv", [str(script), *args])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(script), run_name="__main__")
+    assert done.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err

@@ -14,12 +14,14 @@ table and writes OUT/compare.md and OUT/compare.json.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 from leaps_mj.atomic import write_text
+
+# the commands' error boundary and argument checks (one line and exit 2 for bad input)
+from leaps_mj.cli import _int_in, _Parser, _seed, boundary
 from leaps_mj.cli import main as leaps_mj
 
 METHODS = ("search", "cem-meta", "cem-prior", "random", "hill-climb")
@@ -28,8 +30,10 @@ METHODS = ("search", "cem-meta", "cem-prior", "random", "hill-climb")
 def _run(out: Path, argv: list[str]) -> dict:
     if not (out / "result.json").exists():
         code = leaps_mj(argv)
+        if code in (2, 130):  # bad input or Ctrl-C: the command has said so in its one line
+            raise SystemExit(code)
         if code != 0:
-            sys.exit(f"compare: {' '.join(argv)} exited {code}")
+            sys.exit(f"compare.py: {' '.join(argv)} exited {code}")
     return json.loads((out / "result.json").read_text())
 
 
@@ -128,12 +132,12 @@ def table(rows: list[dict]) -> list[str]:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = _Parser(prog="compare.py", description=__doc__.splitlines()[0])
     p.add_argument("--goal", default="1,1", help="X,Y or all")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True)
-    p.add_argument("--budget", type=int, default=None, help="program episodes per method")
-    p.add_argument("--heldout-per-corner", type=int, default=1000)
+    p.add_argument("--budget", type=_int_in(1), default=None, help="program episodes per method")
+    p.add_argument("--heldout-per-corner", type=_int_in(1), default=1000)
     p.add_argument("--train-neural", action="store_true", help="train the PPO policy here")
     args = p.parse_args()
     out = Path(args.out)
@@ -174,4 +178,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(boundary(main, lambda: "compare.py"))

@@ -530,3 +530,28 @@ def test_a_dataset_directory_follows_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert out.stat().st_mode & 0o777 == 0o755
+
+
+# --- the scripts keep it too ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "script, args, says",
+    [
+        ("compare.py", ["--out", "o", "--budget", "0"], "argument --budget: must be >= 1, got 0"),
+        ("compare.py", ["--out", "o", "--seed", "x"], "argument --seed: expected an integer"),
+        ("case_gallery.py", ["--per-case", "-1"], "argument --per-case: must be >= 1, got -1"),
+        ("case_gallery.py", ["--out", "cases.jpg"], "argument --out: 'cases.jpg' must end in .png"),
+    ],
+)
+def test_scripts_refuse_bad_options_in_one_line(tmp_path, capsys, monkeypatch, script, args, says):
+    import runpy
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / script
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [str(path), *args])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(path), run_name="__main__")
+    assert done.value.code == 2
+    assert one_line_error(capsys).startswith(f"{script}: {says}")
+    assert files_under(tmp_path) == set()

@@ -75,6 +75,14 @@ def _float_in(lo: float, hi: float = math.inf, lo_open: bool = False) -> Callabl
 
 
 _seed = _int_in(0, SEED_MAX)
+
+
+def _goals_text(text: str) -> str:
+    """A --goal of corners: ``all`` in any case is ``all`` (what the commands compare with and
+    what a file's header records); a corner is checked against its arena later."""
+    return "all" if text.strip().lower() == "all" else text
+
+
 _positive = _int_in(1)
 _count = _int_in(0)
 _workers = _int_in(0, 256)
@@ -385,7 +393,11 @@ def _add_eval(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("once", "cyclic"), default="once")
     p.add_argument("--workers", type=_workers, default=0, help="processes (default: automatic)")
     p.add_argument(
-        "--goal", default="all", metavar="X,Y|all", help="judge on one goal corner (default all)"
+        "--goal",
+        type=_goals_text,
+        default="all",
+        metavar="X,Y|all",
+        help="judge on one goal corner (default all)",
     )
     p.add_argument("--json", action="store_true", help="one JSON document on stdout")
 
@@ -684,7 +696,13 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
             "--ppo", default=None, metavar="CKPT", help="meta-controller (default: shipped)"
         )
         g.add_argument("--no-ppo", action="store_true", help="start CEM at the prior's mean")
-    p.add_argument("--goal", required=True, metavar="X,Y|all", help="a goal corner, or all four")
+    p.add_argument(
+        "--goal",
+        type=_goals_text,
+        required=True,
+        metavar="X,Y|all",
+        help="a goal corner, or all four",
+    )
     _add_arena(p)
     if not baseline:
         p.add_argument(
@@ -1164,7 +1182,11 @@ def _add_tune(p: argparse.ArgumentParser) -> None:
         "--out", required=True, type=_out_file(".prog"), help="the tuned program (.prog)"
     )
     p.add_argument(
-        "--goal", default="all", metavar="X,Y|all", help="corners trained on (default all)"
+        "--goal",
+        type=_goals_text,
+        default="all",
+        metavar="X,Y|all",
+        help="corners trained on (default all)",
     )
     p.add_argument(
         "--arena",

@@ -141,3 +141,18 @@ def test_the_headers_default_budget_is_the_tunings():
     from leaps_mj.search.tune import DEFAULT_BUDGET
 
     assert _DEFAULT_TUNE_BUDGET == DEFAULT_BUDGET
+
+
+def test_goal_all_is_all_in_any_case(sketch, tmp_path):
+    """`--goal ALL` was taken as all four corners but compared as a corner: tune refused it with
+    --train-on layouts, and headers recorded `--goal ALL`."""
+    from leaps_mj.cli import build_parser
+
+    out = str(tmp_path / "t.prog")
+    for argv in (
+        ["tune", str(sketch), "--train-on", "layouts", "--goal", "ALL", "--out", out],
+        ["eval", str(sketch), "--goal", " All"],
+        ["search", "--goal", "aLL", "--out", str(tmp_path / "s")],
+    ):
+        assert build_parser().parse_args(argv).goal == "all"
+    assert build_parser().parse_args(["eval", str(sketch), "--goal", "1,1"]).goal == "1,1"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import tempfile
 import time
@@ -530,12 +531,46 @@ class _RayPool:
             self._ray.shutdown()
 
 
+class _LocalPool(ProcessPoolExecutor):
+    """Spawned processes (no torch state shared with the driver) that Ctrl-C does not reach:
+    the driver alone answers it (exit 130, one line) and ends them, so that no worker prints a
+    traceback of its own and none is left for the interpreter's exit to wait on."""
+
+    def __init__(self, workers: int) -> None:
+        super().__init__(max_workers=workers, mp_context=get_context("spawn"))
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        # Workers start inside submit. A process started with SIGINT blocked keeps it blocked
+        # (the mask is inherited), from its first import on; the driver's Ctrl-C, if one comes
+        # meanwhile, waits until the mask is lifted.
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            return super().submit(fn, *args, **kwargs)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            return super().__exit__(exc_type, exc, tb)
+        # Unwinding (Ctrl-C, an error): end the units now; the sweep resumes them. They write
+        # nothing (the driver alone writes the sweep), so SIGKILL leaves nothing half-made. A
+        # second Ctrl-C waits until they are ended: cut short, it would leave one for the
+        # interpreter's exit to wait on.
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for proc in list((self._processes or {}).values()):
+                proc.kill()
+            self.shutdown(wait=False, cancel_futures=True)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        return False
+
+
 def _executor(backend: str, workers: int, address: str | None = None):
-    """The one place the backend is chosen: a local pool of spawned processes (no torch state
-    shared with the driver), or Ray."""
+    """The one place the backend is chosen: a local pool of spawned processes, or Ray."""
     if backend == "ray":
         return _RayPool(workers, address)
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    return _LocalPool(workers)
 
 
 def _inputs(out: Path, unit: Unit) -> dict[str, bytes]:
@@ -633,8 +668,10 @@ def run_sweep(
                 pool = _executor(backend, max(1, workers), address)
                 broken = False
             report()
-    finally:
-        pool.__exit__(None, None, None)
+    except BaseException as e:
+        pool.__exit__(type(e), e, e.__traceback__)
+        raise
+    pool.__exit__(None, None, None)
     blocked = [u.id for u in units if u.id not in ok and u.id not in failed]
     return SweepSummary(
         done=len(ok & set(by_id)),

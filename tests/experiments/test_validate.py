@@ -143,6 +143,40 @@ def test_killed_with_sigkill_and_rerun_ends_with_every_unit_once(tmp_path):
     assert sorted(units) == sorted(UNITS) and len(units) == len(set(units))
 
 
+def test_ctrl_c_twice_ends_the_sweep_with_one_line_and_resumes(tmp_path):
+    """Ctrl-C reaches the driver and its workers alike (one process group). The driver alone
+    answers it: one line and 130, no worker's traceback, no worker left for the exit to wait
+    on (a second Ctrl-C inside that wait once hung the command for good)."""
+    out = tmp_path / "interrupted"
+    cmd = [sys.executable, "-m", "leaps_mj.cli", "validate", "--out", str(out), "--workers", "2"]
+    p = subprocess.Popen(
+        [*cmd, "--no-progress"],
+        start_new_session=True,  # its own group, as a terminal's foreground job has
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and len(read_results(out / RESULTS, repair=False)) < 2:
+        time.sleep(0.2)
+    os.killpg(p.pid, signal.SIGINT)  # units running in both workers
+    time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGINT)
+    try:
+        _, err = p.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        raise
+    # 130; or, when the second one comes in the interpreter's last steps (its handlers gone),
+    # the signal's own end, which a shell reads as 130 too
+    assert p.returncode in (130, -signal.SIGINT), err
+    assert err.splitlines() == ["leaps-mj validate: interrupted"], err
+    assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
+    units = ok_units(out)
+    assert sorted(units) == sorted(UNITS) and len(units) == len(set(units))
+
+
 def test_the_quick_preset_through_a_real_local_ray_instance(sweep, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "ray"

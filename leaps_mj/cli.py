@@ -1743,9 +1743,13 @@ def boundary(body: Callable[[], int], name: Callable[[], str]) -> int:
     lines."""
     with _noting_interrupts() as interrupted:
         try:
-            status = body()
-            sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
-            return status
+            try:
+                status = body()
+                sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
+                return status
+            except BaseException:
+                _end_progress_bars()
+                raise
         except UserError as e:  # ParseError reads FILE:LINE:COL: message
             print(_one_line(str(e)), file=sys.stderr)
             return EXIT_USAGE
@@ -1772,6 +1776,16 @@ def boundary(body: Callable[[], int], name: Callable[[], str]) -> int:
             # report it as their own error (a TypeError), not as the KeyboardInterrupt it was
             print(f"{name()}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
+
+
+def _end_progress_bars() -> None:
+    """Closes the progress bars a command left open when it failed or was interrupted, so that
+    the line saying so starts a line of its own, instead of being glued to a bar and followed
+    by the bar drawn once more as it is collected."""
+    tqdm = sys.modules.get("tqdm")
+    if tqdm is not None:
+        for bar in list(getattr(tqdm.tqdm, "_instances", ())):
+            bar.close()
 
 
 @contextmanager
@@ -1810,12 +1824,12 @@ def _drop_stdout() -> None:
 
 
 def console() -> None:
-    """The ``leaps-mj`` executable: :func:`main`, then its status as the process's. Once a
-    command has ended on Ctrl-C, a second one is ignored while the process ends, so that it
-    cannot break the interpreter's shutdown into a traceback."""
+    """The ``leaps-mj`` executable: :func:`main`, then its status as the process's. Once the
+    command has ended (its outputs whole or absent, its lines printed), a Ctrl-C while the
+    interpreter shuts down ends the process there with 130 and nothing more: neither a
+    traceback from inside the shutdown nor a wait on something it would otherwise finish."""
     status = main()
-    if status == EXIT_INTERRUPTED:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, lambda signum, frame: os._exit(EXIT_INTERRUPTED))
     sys.exit(status)
 
 

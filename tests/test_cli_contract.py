@@ -105,6 +105,43 @@ def test_ctrl_c_that_a_native_call_turns_into_its_own_error_is_still_130(capsys,
         main(["check", str(SEEK)])
 
 
+def test_a_progress_bar_left_open_does_not_swallow_the_line(capsys, monkeypatch):
+    """A command interrupted under a progress bar (dataset, train-vae, train-ppo, demo, validate
+    without --no-progress): the line starts a line of its own and nothing is drawn after it."""
+    from tqdm import tqdm
+
+    def busy(args):
+        bar = tqdm(total=10, file=sys.stderr)
+        bar.update(3)
+        raise KeyboardInterrupt
+
+    name, add, _ = cli.COMMANDS["check"]
+    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, busy))
+    assert main(["check", str(SEEK)]) == 130
+    err = capsys.readouterr().err
+    assert "3/10" in err
+    assert err.endswith("\nleaps-mj check: interrupted\n"), repr(err)
+
+
+def test_ctrl_c_while_the_process_ends_exits_130_there(monkeypatch):
+    """After the command (outputs written, lines printed), a Ctrl-C during the interpreter's
+    shutdown ends the process at once: no traceback from inside it, no wait left to hang on."""
+    import signal
+
+    ended = []
+    monkeypatch.setattr(cli, "main", lambda: 0)
+    monkeypatch.setattr(os, "_exit", ended.append)
+    old = signal.getsignal(signal.SIGINT)
+    try:
+        with pytest.raises(SystemExit) as done:
+            cli.console()
+        assert done.value.code == 0
+        signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert ended == [130]
+
+
 def test_stdout_on_a_full_device_is_one_line_not_a_traceback():
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full")

@@ -8,6 +8,7 @@ import math
 import os
 import re
 import signal
+import stat
 import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
@@ -33,6 +34,13 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         raise UsageError(f"{self.prog}: {message}")
+
+    def _get_value(self, action, arg_string):  # each value given, before its type reads it
+        # An empty path would read as the working directory ('' is Path('.')): train-vae
+        # --out '' trained into it. No option takes an empty value.
+        if arg_string == "" and action.nargs != argparse.PARSER:  # PARSER: a command's words
+            raise argparse.ArgumentError(action, "an empty value")
+        return super()._get_value(action, arg_string)
 
 
 # --- argument types: every value is checked before any work starts ----------------------------
@@ -151,12 +159,25 @@ def _join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+MAX_PROGRAM_BYTES = 10_000_000
+"""A program file larger than this is refused unread (the longest programs take a few kB)."""
+
+
 def _read_program(path: str):
     """Reads and strictly parses a program file; ParseError carries FILE:LINE:COL."""
     try:
-        data = Path(path).read_bytes()
+        # Only a regular file: a pipe would block the read and a device never end it.
+        mode = os.stat(path).st_mode
+        if stat.S_ISDIR(mode):
+            raise UsageError(f"{path}: a directory, not a program file")
+        if not stat.S_ISREG(mode):
+            raise UsageError(f"{path}: not a regular file; a program file is plain text")
+        with open(path, "rb") as f:
+            data = f.read(MAX_PROGRAM_BYTES + 1)
     except OSError as e:
         raise UsageError(f"{path}: cannot read: {e.strerror}") from e
+    if len(data) > MAX_PROGRAM_BYTES:
+        raise UsageError(f"{path}: larger than {MAX_PROGRAM_BYTES} bytes: not a program file")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:

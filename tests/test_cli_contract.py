@@ -142,6 +142,40 @@ def test_ctrl_c_while_the_process_ends_exits_130_there(monkeypatch):
     assert ended == [130]
 
 
+def test_a_program_path_that_is_not_a_regular_file(tmp_path, capsys, monkeypatch):
+    """A pipe would block the read for good and a device never end it; a huge file is refused
+    unread."""
+    fifo = tmp_path / "p.prog"
+    os.mkfifo(fifo)
+    for path, says in (
+        (fifo, f"{fifo}: not a regular file"),
+        (Path("/dev/zero"), "/dev/zero: not a regular file"),
+        (tmp_path, f"{tmp_path}: a directory, not a program file"),
+    ):
+        assert main(["check", str(path)]) == 2
+        assert one_line_error(capsys).startswith(says)
+    monkeypatch.setattr(cli, "MAX_PROGRAM_BYTES", 10)
+    assert main(["check", str(SEEK)]) == 2
+    assert one_line_error(capsys) == f"{SEEK}: larger than 10 bytes: not a program file"
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["check", ""], "file"),
+        (["train-vae", "--data", "d", "--out", ""], "--out"),
+        (["report", ""], "dir"),
+        (["eval", str(SEEK), "--goal", ""], "--goal"),
+    ],
+)
+def test_an_empty_value_is_refused(tmp_path, capsys, monkeypatch, argv, option):
+    """'' is the working directory to a path: train-vae --out '' trained into it."""
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    assert one_line_error(capsys).endswith(f"argument {option}: an empty value")
+    assert files_under(tmp_path) == set()
+
+
 def test_stdout_on_a_full_device_is_one_line_not_a_traceback():
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full")

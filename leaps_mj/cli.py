@@ -612,10 +612,14 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
         "split": args.split,
         "seed": args.seed,
         "model_config": model.config.to_dict(),
-        "metrics": metrics.to_dict(),
+        # a metric nothing measured (--prior-samples 0) is null: NaN is not JSON
+        "metrics": {
+            k: None if isinstance(v, float) and math.isnan(v) else v
+            for k, v in metrics.to_dict().items()
+        },
     }
     if args.json:
-        print(json.dumps(report))
+        print(json.dumps(report, allow_nan=False))
     else:
         for k, v in metrics.to_dict().items():
             print(f"{k}: {v:.4f}" if isinstance(v, float) else f"{k}: {v}")

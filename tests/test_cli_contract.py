@@ -302,6 +302,28 @@ def test_eval_vae_refuses_bad_values(data, capsys, extra, option):
     assert f"argument {option}: " in one_line_error(capsys)
 
 
+def test_an_empty_split_is_named_not_measured(tmp_path, capsys):
+    """A dataset of 10 programs or fewer leaves val and test empty; training on it or judging a
+    model on it would report zeros as results."""
+    data = tmp_path / "small"
+    args = ["dataset", "--n", "5", "--seed", "1", "--max-tokens", "20", "--min-tokens", "4"]
+    assert main([*args, "--out", str(data), "--no-progress"]) == 0
+    capsys.readouterr()
+    run = tmp_path / "run"
+    assert main(["train-vae", "--data", str(data), "--out", str(run), "--epochs", "1"]) == 2
+    assert one_line_error(capsys).startswith(f"{data / 'val.txt'}: no programs")
+    assert not run.exists()
+    assert main(["eval-vae", "--data", str(data), "--split", "test"]) == 2
+    assert one_line_error(capsys).startswith(f"{data / 'test.txt'}: no programs")
+
+
+def test_eval_vae_json_is_json_when_a_metric_is_not_measured(data, capsys):
+    assert main(["eval-vae", "--data", str(data), "--prior-samples", "0", "--json"]) == 0
+    out = capsys.readouterr().out
+    doc = json.loads(out, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+    assert None in doc["metrics"].values()
+
+
 def test_dataset_refuses_a_negative_seed_and_leaves_no_directory(tmp_path, capsys):
     out = tmp_path / "d"
     assert main(["dataset", "--n", "10", "--seed", "-1", "--out", str(out)]) == 2

@@ -205,8 +205,8 @@ def read_split(
     """Reads one split; with ``max_tokens``, a longer program is refused (a model reads no more).
 
     Raises:
-        DatasetError: no such split, not UTF-8, a bad line (the message names FILE:LINE:COL), or a
-            program longer than ``max_tokens`` (FILE:LINE).
+        DatasetError: no such split, not UTF-8, a bad line (the message names FILE:LINE:COL), a
+            program longer than ``max_tokens`` (FILE:LINE), or no program at all.
     """
     if split_name not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split_name!r}")
@@ -234,6 +234,11 @@ def read_split(
         raise DatasetError(f"{path}: not UTF-8 text (a split is one program per line)") from None
     except OSError as e:
         raise DatasetError(f"{path}: cannot read: {e.strerror}") from None
+    if not programs:  # nothing to train or judge on: a run on it would report zeros as results
+        raise DatasetError(
+            f"{path}: no programs (val and test take 5% of `leaps-mj dataset --n` each: "
+            "a dataset of 11 or more fills every split)"
+        )
     return programs
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from leaps_mj.atomic import write_text
+from leaps_mj.atomic import staged, write_text
 from leaps_mj.experiments.validate import RESULTS, read_results
 from leaps_mj.sim.variants import BASE
 
@@ -126,29 +126,34 @@ def write_report(out: Path) -> list[VaeRow]:
 
     lines = read_results(out / RESULTS, repair=False)  # a report never rewrites the results
     table = rows(lines)
-    write_text(out / "table.md", table_md(table))
-    write_text(out / "table.csv", table_csv(table))
-    ok = [r for r in lines if r["status"] == "ok"]
-    histories = {r["unit"]: r["outputs"]["history"] for r in ok if r["kind"] == "vae"}
-    curves = {r["unit"]: r["outputs"]["curve"] for r in ok if r["kind"] == "cem"}
-    plots.vae_losses(histories, out / "vae_losses.png")
-    plots.cem_curves(curves, out / "cem_curves.png")
-    layout = BASE.layout
-    episodes = [e for r in ok if r["kind"] == "cem" for e in r["outputs"].get("episodes", [])]
-    if episodes:
-        n = sum(1 for r in ok if r["kind"] == "cem")
-        title = f"{n} searches: each best program from its first held-out start"
-        plots.trajectories([(title, episodes)], layout, out / "trajectories.png")
-    finals = [f for r in ok if r["kind"] == "ppo" for f in r["outputs"].get("finals", [])]
-    if finals:
-        n = sum(1 for r in ok if r["kind"] == "ppo")
-        wins = np.array([f["success"] for f in finals], bool)
-        plots.final_poses(
-            np.array([f["final"] for f in finals], float),
-            wins,
-            layout,
-            out / "ppo_quiver.png",
-            f"{n} meta-controllers, their own programs on {len(finals)} fresh episodes: "
-            f"{100 * wins.mean():.1f}% success",
-        )
+    names = ("table.md", "table.csv", "vae_losses.png", "cem_curves.png")
+    names += ("trajectories.png", "ppo_quiver.png")
+    # All of them or none: an interrupted report leaves the last one whole.
+    with staged([out / n for n in names]) as tmps:
+        tmp = dict(zip(names, tmps, strict=True))
+        write_text(tmp["table.md"], table_md(table))
+        write_text(tmp["table.csv"], table_csv(table))
+        ok = [r for r in lines if r["status"] == "ok"]
+        histories = {r["unit"]: r["outputs"]["history"] for r in ok if r["kind"] == "vae"}
+        curves = {r["unit"]: r["outputs"]["curve"] for r in ok if r["kind"] == "cem"}
+        plots.vae_losses(histories, tmp["vae_losses.png"])
+        plots.cem_curves(curves, tmp["cem_curves.png"])
+        layout = BASE.layout
+        episodes = [e for r in ok if r["kind"] == "cem" for e in r["outputs"].get("episodes", [])]
+        if episodes:
+            n = sum(1 for r in ok if r["kind"] == "cem")
+            title = f"{n} searches: each best program from its first held-out start"
+            plots.trajectories([(title, episodes)], layout, tmp["trajectories.png"])
+        finals = [f for r in ok if r["kind"] == "ppo" for f in r["outputs"].get("finals", [])]
+        if finals:
+            n = sum(1 for r in ok if r["kind"] == "ppo")
+            wins = np.array([f["success"] for f in finals], bool)
+            plots.final_poses(
+                np.array([f["final"] for f in finals], float),
+                wins,
+                layout,
+                tmp["ppo_quiver.png"],
+                f"{n} meta-controllers, their own programs on {len(finals)} fresh episodes: "
+                f"{100 * wins.mean():.1f}% success",
+            )
     return table

@@ -79,6 +79,26 @@ def test_table_numbers_equal_those_recomputed_from_the_results(sweep, capsys):
     assert not math.isnan(table[0].cem_return_mean)
 
 
+def test_an_interrupted_report_leaves_the_last_one_whole(sweep, tmp_path, monkeypatch):
+    from leaps_mj.viz import plots
+
+    out = tmp_path / "report"
+    out.mkdir()
+    for name in (RESULTS, "sweep.json", "table.md", "table.csv"):
+        (out / name).write_bytes((sweep / name).read_bytes())
+    (out / "table.md").write_text("the last report's table\n")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plots, "cem_curves", interrupted)  # after both tables were written
+    assert main(["report", str(out)]) == 130
+    assert (out / "table.md").read_text() == "the last report's table\n"
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [RESULTS, "sweep.json", "table.md", "table.csv"]
+    )
+
+
 def test_rerun_skips_finished_units_and_a_changed_config_is_refused(sweep, capsys):
     n = len(read_results(sweep / RESULTS))
     assert main(["validate", "--out", str(sweep), "--workers", "1", "--no-progress"]) == 0

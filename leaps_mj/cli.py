@@ -1392,7 +1392,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     import json
     from dataclasses import replace
 
-    from leaps_mj.atomic import write_text
+    from leaps_mj.atomic import refuse_folders, staged, write_text
     from leaps_mj.experiments.demo import (
         DemoConfig,
         QuickTrainConfig,
@@ -1426,6 +1426,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         cfg = replace(cfg, fitness=replace(cfg.fitness, per_corner=args.train_per_corner))
     cfg = replace(cfg, refine=replace(cfg.refine, rounds=args.refine))
     progress = not args.no_progress
+    # demo.json says the searches' folders beside it are one run's: an earlier run's goes now,
+    # and this run's comes only once every search is written.
+    refuse_folders([out / "trajectories.png", out / "demo.json"])
+    (out / "demo.json").unlink(missing_ok=True)
     if args.train:
         print(f"== training a small VAE and meta-controller in {out / 'train'}", flush=True)
         vae, mc, sources = train_quick(out / "train", QuickTrainConfig(seed=args.seed), progress)
@@ -1490,10 +1494,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             print("\n".join("    " + line for line in r.simplified.splitlines()))
     print()
     print("\n".join(demo_table(rows, cfg.heldout_per_corner)))
-    plots.trajectories(
-        figure_panels(results, cfg), (args.arena or BASE).layout, out / "trajectories.png"
-    )
-    write_text(out / "demo.json", json.dumps(rows_json(rows, cfg), indent=1))
+    with staged([out / "trajectories.png", out / "demo.json"]) as (figure, summary):
+        plots.trajectories(figure_panels(results, cfg), (args.arena or BASE).layout, figure)
+        write_text(summary, json.dumps(rows_json(rows, cfg), indent=1))
     print(f"\noutputs in {out}/: trajectories.png, demo.json, and per search best.prog, ")
     print("  result.json, cem.png" + ("" if args.no_video else ", best.mp4, best.rrd"))
     return 0

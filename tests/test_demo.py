@@ -47,6 +47,17 @@ def test_demo_on_a_tiny_budget(tmp_path, capsys):
         assert im.size[0] > 2 * im.size[1] * 0.8  # two arenas side by side
     with Image.open(out / "all_corners" / "cem.png") as im:
         im.verify()
+    # Again into the same folder, without videos: no file there is from the first run.
+    before = {n: (out / n / "best.prog").read_text() for n in SEARCHES}
+    assert main([*argv, "--seed", "1", "--no-video"]) == 0
+    assert json.loads((out / "demo.json").read_text())["config"]["seed"] == 1
+    assert any((out / n / "best.prog").read_text() != before[n] for n in SEARCHES)
+    for name in SEARCHES:
+        assert sorted(p.name for p in (out / name).iterdir()) == [
+            "best.prog",
+            "cem.png",
+            "result.json",
+        ]
 
 
 def test_the_demo_refines_as_search_does(tmp_path, monkeypatch):

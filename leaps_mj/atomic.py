@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -66,10 +68,32 @@ def staged(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
             with suppress(OSError):  # not empty: something else wrote there
                 d.rmdir()
         raise
+    with interrupts_held():  # renamed all, or (a failed rename) none left as temporaries
+        try:
+            for t, p in zip(tmps, finals, strict=True):
+                if t.exists():
+                    os.replace(t, p)
+        finally:
+            for t in tmps:  # after a failed rename: no temporary stays behind
+                t.unlink(missing_ok=True)
+
+
+@contextmanager
+def interrupts_held() -> Iterator[None]:
+    """Holds a Ctrl-C back over a commit (renames, and removing what they replaced): one that
+    comes meanwhile is raised as the block ends, so a command stops before its commit or after
+    it, never halfway. In the main thread (the only one Python's signal handlers run in)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: came.append(signum))
     try:
-        for t, p in zip(tmps, finals, strict=True):
-            if t.exists():
-                os.replace(t, p)
+        yield
     finally:
-        for t in tmps:  # after a failed rename: no temporary stays behind
-            t.unlink(missing_ok=True)
+        signal.signal(signal.SIGINT, previous)
+    if came:
+        if callable(previous):
+            previous(signal.SIGINT, None)
+        elif previous == signal.SIG_DFL:
+            raise KeyboardInterrupt

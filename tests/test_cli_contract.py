@@ -455,6 +455,45 @@ def test_a_dataset_overwrite_that_dies_keeps_the_old_dataset_whole(tmp_path, mon
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]  # no temporary left
 
 
+def test_a_ctrl_c_inside_a_commit_waits_until_it_is_whole(tmp_path, monkeypatch, capsys):
+    """A Ctrl-C between two renames (several files of one command, the dataset swap and the old
+    one's removal) is held back until the commit is done: all new, or all old, never a mix."""
+    import signal
+
+    import leaps_mj.atomic as atomic
+
+    real = os.replace
+
+    def renamed_then_interrupted(src, dst):
+        real(src, dst)
+        os.kill(os.getpid(), signal.SIGINT)  # right after the first rename
+
+    outs = [tmp_path / "a.txt", tmp_path / "b.txt"]
+    monkeypatch.setattr(os, "replace", renamed_then_interrupted)
+    with pytest.raises(KeyboardInterrupt), atomic.staged(outs) as tmps:
+        for t in tmps:
+            t.write_text("new")
+    assert [p.read_text() for p in outs] == ["new", "new"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]
+
+    out = tmp_path / "d"
+    base = ["dataset", "--min-tokens", "4", "--max-tokens", "20", "--out", str(out)]
+    monkeypatch.setattr(os, "replace", real)
+    assert main([*base, "--n", "20", "--seed", "1", "--no-progress"]) == 0
+
+    def folder_renamed_then_interrupted(src, dst):
+        folder = Path(src).is_dir()
+        real(src, dst)
+        if folder:  # the old dataset moved aside, the new one not yet in its place
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(os, "replace", folder_renamed_then_interrupted)
+    assert main([*base, "--n", "30", "--seed", "2", "--no-progress"]) == 130
+    assert json.loads((out / "stats.json").read_text())["all"]["programs"] == 30
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt", "d"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_a_bad_split_line_is_one_line_with_file_line_column(data, tmp_path, capsys):
     bad = tmp_path / "bad"
     bad.mkdir()

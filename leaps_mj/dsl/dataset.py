@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from leaps_mj.atomic import write_text
+from leaps_mj.atomic import interrupts_held, write_text
 from leaps_mj.dsl.ast import Program, depth
 from leaps_mj.dsl.parser import ParseError, parse
 from leaps_mj.dsl.printer import to_line
@@ -177,17 +177,18 @@ def write_dataset(out: str | Path, config: DatasetConfig, progress: bool = False
             write_text(tmp / f"{name}.txt", "".join(to_line(p) + "\n" for p in part))
         write_text(tmp / "stats.json", json.dumps(stats, indent=2) + "\n")
         write_text(tmp / "config.json", json.dumps(meta, indent=2) + "\n")
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{tmp.name.rsplit('-', 1)[-1]}")
-            os.replace(out, old)
-        os.replace(tmp, out)
+        with interrupts_held():  # the swap and the old one's removal: a Ctrl-C waits for both
+            if out.exists():
+                old = out.with_name(f".{out.name}.old-{tmp.name.rsplit('-', 1)[-1]}")
+                os.replace(out, old)
+            os.replace(tmp, out)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None and not out.exists():
+        if old is not None and old.exists() and not out.exists():
             os.replace(old, out)  # put the old dataset back
         raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
     return stats
 
 

@@ -1401,7 +1401,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         run_demo,
         train_quick,
     )
-    from leaps_mj.experiments.outputs import write_search
+    from leaps_mj.experiments.outputs import search_files, write_search
     from leaps_mj.sim.variants import BASE
     from leaps_mj.viz import plots
     from leaps_mj.viz.text import demo_table
@@ -1481,6 +1481,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             bar.set_postfix(best=f"{rec.best:.2f}", candidates=rec.candidates)
 
     def write(path, result) -> None:
+        if (path / "result.json").is_file():  # an earlier demo's search: none of its files stays
+            for name in search_files(True, True):  # beside this run's (its video, say)
+                (path / name).unlink(missing_ok=True)
         write_search(path, result, "demo", video=cfg.video)
 
     rows, results = run_demo(vae, mc, out, cfg, sources, write, on_search, on_iteration, on_refine)

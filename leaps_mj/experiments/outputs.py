@@ -82,8 +82,4 @@ def write_search(
         if cfg.arena is not None:
             write_text(files["arena.json"], json.dumps(cfg.arena.to_dict(), indent=1) + "\n")
         write_text(files["result.json"], json.dumps(doc, indent=1))
-        # A folder a demo writes again: what the earlier run wrote and this one does not (its
-        # video, with --no-video now) goes, so that no file in it is from another run.
-        for name in set(search_files(True, True)) - set(names):
-            (out / name).unlink(missing_ok=True)
     return doc, logged

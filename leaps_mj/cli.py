@@ -596,7 +596,7 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
 
     from leaps_mj.dsl.dataset import read_split
     from leaps_mj.vae.checkpoint import load_vae, shipped_weights_path
-    from leaps_mj.vae.evaluate import evaluate
+    from leaps_mj.vae.evaluate import evaluate, json_safe
 
     torch.set_num_threads(args.threads)
     path = args.checkpoint or str(shipped_weights_path())
@@ -612,11 +612,8 @@ def _cmd_eval_vae(args: argparse.Namespace) -> int:
         "split": args.split,
         "seed": args.seed,
         "model_config": model.config.to_dict(),
-        # a metric nothing measured (--prior-samples 0) is null: NaN is not JSON
-        "metrics": {
-            k: None if isinstance(v, float) and math.isnan(v) else v
-            for k, v in metrics.to_dict().items()
-        },
+        # a metric nothing measured (--prior-samples 0) or diverged is null: NaN is not JSON
+        "metrics": json_safe(metrics.to_dict()),
     }
     if args.json:
         print(json.dumps(report, allow_nan=False))

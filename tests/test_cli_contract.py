@@ -4,6 +4,7 @@ where, Ctrl-C exits 130, outputs are whole or absent, and a bug keeps its traceb
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -317,11 +318,23 @@ def test_an_empty_split_is_named_not_measured(tmp_path, capsys):
     assert one_line_error(capsys).startswith(f"{data / 'test.txt'}: no programs")
 
 
-def test_eval_vae_json_is_json_when_a_metric_is_not_measured(data, capsys):
+def test_eval_vae_json_is_json_when_a_metric_is_not_measured(data, capsys, monkeypatch):
+    def strict(out):
+        return json.loads(out, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+
     assert main(["eval-vae", "--data", str(data), "--prior-samples", "0", "--json"]) == 0
-    out = capsys.readouterr().out
-    doc = json.loads(out, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
-    assert None in doc["metrics"].values()
+    assert None in strict(capsys.readouterr().out)["metrics"].values()
+
+    import leaps_mj.vae.evaluate as vae_evaluate
+
+    class Diverged:  # a checkpoint whose training diverged: inf, and NaN inside a nested dict
+        def to_dict(self):
+            return {"loss_token": math.inf, "param_mae_by_token": {"MOVE": math.nan}}
+
+    monkeypatch.setattr(vae_evaluate, "evaluate", lambda *args, **kwargs: Diverged())
+    assert main(["eval-vae", "--data", str(data), "--json"]) == 0
+    metrics = strict(capsys.readouterr().out)["metrics"]
+    assert metrics == {"loss_token": None, "param_mae_by_token": {"MOVE": None}}
 
 
 def test_dataset_refuses_a_negative_seed_and_leaves_no_directory(tmp_path, capsys):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
@@ -15,6 +16,18 @@ from leaps_mj.vae.data import TokenBatch, encode_programs, index, strictly_valid
 from leaps_mj.vae.model import ProgramVAE, vae_loss
 
 PARAM_TOKENS = tuple(t for t in Tok if HAS_PARAM[t])
+
+
+def json_safe(value):
+    """``value`` as JSON can hold it: a float nothing measured or a diverged one (NaN, inf) is
+    None (null), in nested dicts and lists too."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
 
 
 @dataclass(frozen=True)

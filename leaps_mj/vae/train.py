@@ -21,7 +21,7 @@ from leaps_mj.vae.checkpoint import (
     save_checkpoint,
 )
 from leaps_mj.vae.data import TokenBatch, encode_programs, index
-from leaps_mj.vae.evaluate import evaluate
+from leaps_mj.vae.evaluate import evaluate, json_safe
 from leaps_mj.vae.model import ProgramVAE, VAEConfig, vae_loss
 
 SCHEMA_VERSION = 1
@@ -275,11 +275,8 @@ def train(
 
 def _write_metrics(run_dir: Path, history: list[dict]) -> None:
     """metrics.jsonl from the checkpoint's history: one line per finished epoch, each once."""
-
-    def finite(v):  # JSON has no NaN: a diverged loss is written as null
-        return None if isinstance(v, float) and not math.isfinite(v) else v
-
-    lines = (json.dumps({k: finite(v) for k, v in m.items()}) + "\n" for m in history)
+    # JSON has no NaN: a diverged loss is written as null
+    lines = (json.dumps(json_safe(m), allow_nan=False) + "\n" for m in history)
     write_text(run_dir / "metrics.jsonl", "".join(lines))
 
 

@@ -68,14 +68,14 @@ def staged(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
             with suppress(OSError):  # not empty: something else wrote there
                 d.rmdir()
         raise
-    with interrupts_held():  # renamed all, or (a failed rename) none left as temporaries
-        try:
+    try:
+        with interrupts_held():  # a Ctrl-C now waits until every file is renamed
             for t, p in zip(tmps, finals, strict=True):
                 if t.exists():
                     os.replace(t, p)
-        finally:
-            for t in tmps:  # after a failed rename: no temporary stays behind
-                t.unlink(missing_ok=True)
+    finally:
+        for t in tmps:  # after a failed rename: no temporary stays behind
+            t.unlink(missing_ok=True)
 
 
 @contextmanager
@@ -83,7 +83,9 @@ def interrupts_held() -> Iterator[None]:
     """Holds a Ctrl-C back over a commit (renames, and removing what they replaced): one that
     comes meanwhile is raised as the block ends, so a command stops before its commit or after
     it, never halfway. In the main thread (the only one Python's signal handlers run in)."""
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or (
+        signal.getsignal(signal.SIGINT) is None  # a handler not set from Python: left alone
+    ):
         yield
         return
     came: list[int] = []

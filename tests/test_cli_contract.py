@@ -40,6 +40,17 @@ def data(tmp_path_factory):
     return out
 
 
+@pytest.fixture
+def python_takes_ctrl_c():
+    """Python's own Ctrl-C handler, as a terminal's foreground job has it (pytest started as a
+    background job from a script has SIGINT ignored), for the tests that send one to themselves."""
+    import signal
+
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 # --- the boundary itself --------------------------------------------------------------------
 
 
@@ -78,7 +89,9 @@ def test_ctrl_c_is_130_with_one_line_and_no_output_left(tmp_path, capsys, monkey
     assert files_under(tmp_path) == set()
 
 
-def test_ctrl_c_that_a_native_call_turns_into_its_own_error_is_still_130(capsys, monkeypatch):
+def test_ctrl_c_that_a_native_call_turns_into_its_own_error_is_still_130(
+    capsys, monkeypatch, python_takes_ctrl_c
+):
     """MuJoCo's bindings, converting arguments when Ctrl-C comes, raise a TypeError instead of
     the KeyboardInterrupt (seen in generalise, which builds an arena per episode)."""
     import signal
@@ -468,7 +481,9 @@ def test_a_dataset_overwrite_that_dies_keeps_the_old_dataset_whole(tmp_path, mon
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]  # no temporary left
 
 
-def test_a_ctrl_c_inside_a_commit_waits_until_it_is_whole(tmp_path, monkeypatch, capsys):
+def test_a_ctrl_c_inside_a_commit_waits_until_it_is_whole(
+    tmp_path, monkeypatch, capsys, python_takes_ctrl_c
+):
     """A Ctrl-C between two renames (several files of one command, the dataset swap and the old
     one's removal) is held back until the commit is done: all new, or all old, never a mix."""
     import signal

@@ -8,11 +8,10 @@ import math
 import os
 import re
 import signal
-import stat
 import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 from leaps_mj.dsl.parser import parse
@@ -160,18 +159,16 @@ def _join_negative_values(argv: list[str]) -> list[str]:
 
 
 MAX_PROGRAM_BYTES = 10_000_000
-"""A program file larger than this is refused unread (the longest programs take a few kB)."""
+"""A program file larger than this is refused (the longest programs take a few kB)."""
 
 
 def _read_program(path: str):
     """Reads and strictly parses a program file; ParseError carries FILE:LINE:COL."""
     try:
-        # Only a regular file: a pipe would block the read and a device never end it.
-        mode = os.stat(path).st_mode
-        if stat.S_ISDIR(mode):
+        if os.path.isdir(path):
             raise UsageError(f"{path}: a directory, not a program file")
-        if not stat.S_ISREG(mode):
-            raise UsageError(f"{path}: not a regular file; a program file is plain text")
+        # A pipe (/dev/stdin, <(...)) is read as a file is; the cap ends a device that never
+        # ends (/dev/zero ran out of memory).
         with open(path, "rb") as f:
             data = f.read(MAX_PROGRAM_BYTES + 1)
     except OSError as e:
@@ -1479,8 +1476,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     def write(path, result) -> None:
         if (path / "result.json").is_file():  # an earlier demo's search: none of its files stays
-            for name in search_files(True, True):  # beside this run's (its video, say)
-                (path / name).unlink(missing_ok=True)
+            for name in reversed(search_files(True, True)):  # beside this run's; result.json
+                (path / name).unlink(missing_ok=True)  # (it says "whole") first
         write_search(path, result, "demo", video=cfg.video)
 
     rows, results = run_demo(vae, mc, out, cfg, sources, write, on_search, on_iteration, on_refine)
@@ -1813,7 +1810,8 @@ def _end_progress_bars() -> None:
     tqdm = sys.modules.get("tqdm")
     if tqdm is not None:
         for bar in list(getattr(tqdm.tqdm, "_instances", ())):
-            bar.close()
+            with suppress(Exception):  # a broken stderr must not replace the error being ended
+                bar.close()
 
 
 @contextmanager
@@ -1858,6 +1856,8 @@ def console() -> None:
     traceback from inside the shutdown nor a wait on something it would otherwise finish."""
     status = main()
     signal.signal(signal.SIGINT, lambda signum, frame: os._exit(EXIT_INTERRUPTED))
+    with suppress(Exception):  # what was printed is out before anything can end it early
+        sys.stdout.flush()
     sys.exit(status)
 
 

@@ -156,18 +156,22 @@ def test_ctrl_c_while_the_process_ends_exits_130_there(monkeypatch):
     assert ended == [130]
 
 
-def test_a_program_path_that_is_not_a_regular_file(tmp_path, capsys, monkeypatch):
-    """A pipe would block the read for good and a device never end it; a huge file is refused
-    unread."""
-    fifo = tmp_path / "p.prog"
-    os.mkfifo(fifo)
-    for path, says in (
-        (fifo, f"{fifo}: not a regular file"),
-        (Path("/dev/zero"), "/dev/zero: not a regular file"),
-        (tmp_path, f"{tmp_path}: a directory, not a program file"),
-    ):
-        assert main(["check", str(path)]) == 2
-        assert one_line_error(capsys).startswith(says)
+def test_a_program_is_read_from_a_file_or_a_pipe_up_to_its_cap(tmp_path, capsys, monkeypatch):
+    """A pipe (`leaps-mj check /dev/stdin`, `<(...)`) is read as a file is; a device that never
+    ends (/dev/zero ran out of memory) and a huge file are refused at the cap."""
+    r, w = os.pipe()
+    os.write(w, b"MOVE 0.2\n")
+    os.close(w)
+    try:
+        assert main(["check", f"/dev/fd/{r}"]) == 0
+    finally:
+        os.close(r)
+    assert capsys.readouterr().out == "MOVE 0.200\n"
+    assert main(["check", str(tmp_path)]) == 2
+    assert one_line_error(capsys) == f"{tmp_path}: a directory, not a program file"
+    monkeypatch.setattr(cli, "MAX_PROGRAM_BYTES", 1000)
+    assert main(["check", "/dev/zero"]) == 2
+    assert one_line_error(capsys) == "/dev/zero: larger than 1000 bytes: not a program file"
     monkeypatch.setattr(cli, "MAX_PROGRAM_BYTES", 10)
     assert main(["check", str(SEEK)]) == 2
     assert one_line_error(capsys) == f"{SEEK}: larger than 10 bytes: not a program file"

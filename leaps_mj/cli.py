@@ -7,6 +7,7 @@ import errno
 import math
 import os
 import re
+import shutil
 import signal
 import sys
 import threading
@@ -538,11 +539,25 @@ def _add_train_vae(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+@contextmanager
+def _run_folder_kept_once_it_can_resume(out: Path, checkpoint: str) -> Iterator[None]:
+    """A run folder this command makes goes again if the command ends (Ctrl-C, an error) before
+    its first checkpoint: nothing in it could be resumed, and a rerun's TensorBoard logs would
+    land beside the dead run's."""
+    made = not out.exists()
+    try:
+        yield
+    except BaseException:
+        if made and not (out / checkpoint).exists():
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
 def _cmd_train_vae(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from leaps_mj.vae.model import VAEConfig
-    from leaps_mj.vae.train import TrainConfig, train
+    from leaps_mj.vae.train import CHECKPOINT, TrainConfig, train
 
     model = replace(VAEConfig(), latent_dim=args.latent_dim, max_tokens=args.max_tokens)
     if args.hidden_dim is not None:
@@ -565,9 +580,15 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     if not Path(args.data).is_dir():
         raise UsageError(f"leaps-mj train-vae: --data {args.data}: no such dataset directory")
     try:
-        result = train(
-            args.data, args.out, model, config, resume=args.resume, progress=not args.no_progress
-        )
+        with _run_folder_kept_once_it_can_resume(Path(args.out), CHECKPOINT):
+            result = train(
+                args.data,
+                args.out,
+                model,
+                config,
+                resume=args.resume,
+                progress=not args.no_progress,
+            )
     except FileExistsError as e:
         raise UsageError(f"leaps-mj train-vae: {e}") from e
     print(f"{result.run_dir}: {result.epochs_done} epochs, {result.seconds:.0f}s")
@@ -651,7 +672,7 @@ def _cmd_train_ppo(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from leaps_mj.search.latent_env import LatentEnvConfig
-    from leaps_mj.search.ppo import PPOConfig, train_ppo
+    from leaps_mj.search.ppo import CHECKPOINT, PPOConfig, train_ppo
 
     _check_writable_dir(Path(args.out), UsageError)  # a run directory, resumable
     vae, vae_path = _load_vae_arg(args.vae)
@@ -662,9 +683,15 @@ def _cmd_train_ppo(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(f"leaps-mj train-ppo: {e}") from e
     try:
-        run = train_ppo(
-            vae, args.out, cfg, vae_path=vae_path, resume=args.resume, progress=not args.no_progress
-        )
+        with _run_folder_kept_once_it_can_resume(Path(args.out), CHECKPOINT):
+            run = train_ppo(
+                vae,
+                args.out,
+                cfg,
+                vae_path=vae_path,
+                resume=args.resume,
+                progress=not args.no_progress,
+            )
     except FileExistsError as e:
         raise UsageError(f"leaps-mj train-ppo: {e}") from e
     _ppo_figures(vae, run.run_dir, run.card, args.figure_episodes, args.seed)

@@ -593,6 +593,40 @@ def test_bad_checkpoints_are_named_by_every_command_that_loads_one(data, tmp_pat
     assert not (tmp_path / "o").exists()
 
 
+def test_a_run_interrupted_before_its_first_checkpoint_leaves_no_folder(
+    data, tmp_path, capsys, monkeypatch
+):
+    """Nothing in it could be resumed, and a rerun's TensorBoard logs landed beside the dead
+    run's; once a checkpoint is there, the folder is the run's and stays."""
+    import leaps_mj.search.ppo as ppo
+    import leaps_mj.vae.train as vae_train
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    run = tmp_path / "run"
+    tiny = ["--hidden-dim", "16", "--latent-dim", "4", "--max-tokens", "24", "--batch-size", "16"]
+    train = ["train-vae", "--data", str(data), "--out", str(run), *tiny, "--no-progress"]
+    real = vae_train.evaluate
+    monkeypatch.setattr(vae_train, "evaluate", interrupted)  # at the end of the first epoch
+    assert main([*train, "--epochs", "2", "--threads", "1"]) == 130
+    assert not run.exists()
+    monkeypatch.setattr(vae_train, "evaluate", real)
+    assert main([*train, "--epochs", "1", "--threads", "1"]) == 0
+    monkeypatch.setattr(vae_train, "evaluate", interrupted)
+    assert main([*train, "--epochs", "2", "--threads", "1", "--resume"]) == 130
+    assert (run / "checkpoint.pt").is_file()  # resumable: kept
+
+    ppo_run = tmp_path / "ppo"
+    monkeypatch.setattr(ppo, "_callback", interrupted)  # the folder made, no rollout yet
+    assert main(["train-ppo", "--out", str(ppo_run), "--timesteps", "64", "--no-progress"]) == 130
+    assert not ppo_run.exists()
+    ppo_run.mkdir()  # a folder that was there before is not this command's to remove
+    assert main(["train-ppo", "--out", str(ppo_run), "--timesteps", "64", "--no-progress"]) == 130
+    assert ppo_run.is_dir()
+    capsys.readouterr()
+
+
 def test_resume_from_a_damaged_checkpoint_names_it(data, tmp_path, capsys):
     run = tmp_path / "run"
     tiny = ["--hidden-dim", "16", "--latent-dim", "4", "--max-tokens", "24", "--batch-size", "16"]

@@ -30,6 +30,7 @@ import numpy as np
 
 from leaps_mj.atomic import write_text
 from leaps_mj.errors import UserError
+from leaps_mj.workers import end_workers
 
 SCHEMA_VERSION = 1
 RESULTS = "results.jsonl"
@@ -552,17 +553,7 @@ class _LocalPool(ProcessPoolExecutor):
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is None:
             return super().__exit__(exc_type, exc, tb)
-        # Unwinding (Ctrl-C, an error): end the units now; the sweep resumes them. They write
-        # nothing (the driver alone writes the sweep), so SIGKILL leaves nothing half-made. A
-        # second Ctrl-C waits until they are ended: cut short, it would leave one for the
-        # interpreter's exit to wait on.
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            for proc in list((self._processes or {}).values()):
-                proc.kill()
-            self.shutdown(wait=False, cancel_futures=True)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        end_workers(self)  # unwinding (Ctrl-C, an error): the sweep resumes their units
         return False
 
 

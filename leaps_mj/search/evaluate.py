@@ -20,6 +20,7 @@ from leaps_mj.sim.primitives import REWARD
 from leaps_mj.sim.rollout import SCHEMA_VERSION, rollout
 from leaps_mj.sim.starts import sample_start
 from leaps_mj.sim.variants import BASE, Variant, sample_free_goal
+from leaps_mj.workers import end_workers, ignore_ctrl_c
 
 
 @dataclass(frozen=True)
@@ -256,12 +257,19 @@ def evaluate(program: Program, cfg: EvalConfig | None = None) -> EvalReport:
         chunks = [pairs[i::workers] for i in range(workers)]
         # fork: workers inherit the loaded modules (and need no __main__ guard in the caller).
         method = "fork" if "fork" in get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(workers, mp_context=get_context(method)) as pool:
+        pool = ProcessPoolExecutor(
+            workers, mp_context=get_context(method), initializer=ignore_ctrl_c
+        )
+        try:
             parts = list(
                 pool.map(
                     _score, [program] * workers, chunks, [cfg.mode] * workers, [cfg.arena] * workers
                 )
             )
+        except BaseException:  # Ctrl-C, an error: the workers go now (leaps_mj.workers)
+            end_workers(pool)
+            raise
+        pool.shutdown()
         scores = [None] * len(pairs)
         for i, part in enumerate(parts):
             scores[i::workers] = part

@@ -23,6 +23,7 @@ from leaps_mj.sim.arena import Layout
 from leaps_mj.sim.cases import TRAIN_ON
 from leaps_mj.sim.starts import sample_start
 from leaps_mj.sim.variants import Variant, sample_free_goal
+from leaps_mj.workers import end_workers, ignore_ctrl_c
 
 TRAIN_STREAM = 0x7A1
 """Training starts come from (seed, corner, TRAIN_STREAM) streams; the ``eval`` yardstick draws
@@ -284,10 +285,7 @@ def _init_pool_worker(
     physics: str = "mujoco",
     progress: Any = None,
 ) -> None:
-    import signal
-
-    # Ctrl-C reaches the whole process group: the parent alone answers it (exit 130, one line).
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignore_ctrl_c()  # the parent alone answers Ctrl-C (leaps_mj.workers)
     _init_worker(pairs, mode, arenas, physics)
     _WORKER["progress"] = progress
 
@@ -595,13 +593,9 @@ class FitnessPool:
             self._pool = None
 
     def kill(self) -> None:
-        """Ends the workers now, whatever they are running (an interrupt). SIGKILL: they hold
-        nothing to clean up (outputs are the parent's), and a SIGTERM handler a library put in
-        the parent before the fork (Ray's, in the test suite) would keep a worker alive."""
+        """Ends the workers now, whatever they are running (an interrupt)."""
         if self._pool is not None:
-            for proc in list(getattr(self._pool, "_processes", {}).values()):
-                proc.kill()
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            end_workers(self._pool)
             self._pool = None
 
     def __enter__(self) -> FitnessPool:

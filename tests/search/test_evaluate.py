@@ -82,6 +82,36 @@ def test_parallel_and_serial_evaluation_agree():
     assert serial.episodes == parallel.episodes
 
 
+def test_ctrl_c_during_a_parallel_evaluation_ends_its_workers_at_once(capfd):
+    """The command answers Ctrl-C (one line, 130); the workers neither print a traceback of
+    their own nor finish their share first."""
+    import multiprocessing
+    import os
+    import signal
+    import threading
+    import time
+
+    prog = parse(
+        "WHILE NOT NEAR_GOAL 0.2 DO { IF FACING_GOAL 0.4 { MOVE 0.15 } ELSE { TURN 0.4 } }"
+    )
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)  # as a terminal's job has it
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    try:
+        timer.start()
+        t0 = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):  # ~40 s of episodes on two workers
+            evaluate(prog, EvalConfig(per_corner=20_000, seed=1, mode="cyclic", workers=2))
+        assert time.perf_counter() - t0 < 15
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, old)
+    deadline = time.time() + 10
+    while multiprocessing.active_children() and time.time() < deadline:
+        time.sleep(0.05)
+    assert not multiprocessing.active_children()
+    assert "Traceback" not in capfd.readouterr().err
+
+
 def test_summary_fractions():
     report = evaluate(
         parse("WHILE NOT NEAR_GOAL 0.2 DO { IF FACING_GOAL 0.4 { MOVE 0.15 } ELSE { TURN 0.4 } }"),

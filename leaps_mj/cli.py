@@ -1879,12 +1879,12 @@ def _drop_stdout() -> None:
 def console() -> None:
     """The ``leaps-mj`` executable: :func:`main`, then its status as the process's. Once the
     command has ended (its outputs whole or absent, its lines printed), a Ctrl-C while the
-    interpreter shuts down ends the process there with 130 and nothing more: neither a
-    traceback from inside the shutdown nor a wait on something it would otherwise finish."""
+    interpreter shuts down is ignored: it would break the shutdown into a traceback, or end it
+    by the signal before multiprocessing's clean-up (its tracker then warns of leaked
+    semaphores). Nothing is left to wait on by then: every pool's workers are ended on Ctrl-C
+    (:mod:`leaps_mj.workers`)."""
     status = main()
-    signal.signal(signal.SIGINT, lambda signum, frame: os._exit(EXIT_INTERRUPTED))
-    with suppress(Exception):  # what was printed is out before anything can end it early
-        sys.stdout.flush()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(status)
 
 

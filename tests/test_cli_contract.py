@@ -137,23 +137,22 @@ def test_a_progress_bar_left_open_does_not_swallow_the_line(capsys, monkeypatch)
     assert err.endswith("\nleaps-mj check: interrupted\n"), repr(err)
 
 
-def test_ctrl_c_while_the_process_ends_exits_130_there(monkeypatch):
+def test_ctrl_c_while_the_process_ends_is_ignored(monkeypatch):
     """After the command (outputs written, lines printed), a Ctrl-C during the interpreter's
-    shutdown ends the process at once: no traceback from inside it, no wait left to hang on."""
+    shutdown changes nothing: no traceback from inside it, and the status stays the command's."""
     import signal
 
-    ended = []
-    monkeypatch.setattr(cli, "main", lambda: 0)
-    monkeypatch.setattr(os, "_exit", ended.append)
     old = signal.getsignal(signal.SIGINT)
     try:
-        with pytest.raises(SystemExit) as done:
-            cli.console()
-        assert done.value.code == 0
-        signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
+        for status in (0, 2, 130):
+            monkeypatch.setattr(cli, "main", lambda status=status: status)
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            with pytest.raises(SystemExit) as done:
+                cli.console()
+            assert done.value.code == status
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, old)
-    assert ended == [130]
 
 
 def test_a_program_is_read_from_a_file_or_a_pipe_up_to_its_cap(tmp_path, capsys, monkeypatch):

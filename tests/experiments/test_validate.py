@@ -188,9 +188,7 @@ def test_ctrl_c_twice_ends_the_sweep_with_one_line_and_resumes(tmp_path):
     except subprocess.TimeoutExpired:
         os.killpg(p.pid, signal.SIGKILL)
         raise
-    # 130; or, when the second one comes in the interpreter's last steps (its handlers gone),
-    # the signal's own end, which a shell reads as 130 too
-    assert p.returncode in (130, -signal.SIGINT), err
+    assert p.returncode == 130, err
     assert err.splitlines() == ["leaps-mj validate: interrupted"], err
     assert main(["validate", "--out", str(out), "--workers", "2", "--no-progress"]) == 0
     units = ok_units(out)

@@ -4,13 +4,16 @@ Ctrl-C reaches the whole process group. The command alone answers it (exit 130, 
 worker that answered too would print a traceback of its own, and one still running would keep
 the command's exit waiting on it. So workers ignore SIGINT, and a command that unwinds (Ctrl-C,
 an error) ends them at once with :func:`end_workers`. Workers write nothing the command keeps
-(the command writes its outputs), so ending them leaves nothing half-made.
+(the command writes its outputs), so ending them leaves nothing half-made. (validate's pool
+spawns its workers with SIGINT blocked instead, which holds from their first import on.)
 """
 
 from __future__ import annotations
 
 import signal
 from concurrent.futures import ProcessPoolExecutor
+
+from leaps_mj.atomic import interrupts_held
 
 
 def ignore_ctrl_c() -> None:
@@ -23,10 +26,7 @@ def end_workers(pool: ProcessPoolExecutor) -> None:
     library put in the parent before a fork (Ray's, in the test suite) would keep a worker
     alive. A second Ctrl-C waits until they are ended: cut short, it would leave one for the
     interpreter's exit to wait on."""
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
+    with interrupts_held():
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
             proc.kill()
         pool.shutdown(wait=False, cancel_futures=True)
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)

@@ -1798,8 +1798,10 @@ def boundary(body: Callable[[], int], name: Callable[[], str]) -> int:
             try:
                 status = body()
                 sys.stdout.flush()  # a write error on stdout surfaces here, inside the boundary
+                interrupted[1] = True  # ended: a Ctrl-C from here on changes nothing
                 return status
             except BaseException:
+                interrupted[1] = True  # ended: its one line is printed whatever comes now
                 _end_progress_bars()
                 raise
         except UserError as e:  # ParseError reads FILE:LINE:COL: message
@@ -1843,10 +1845,12 @@ def _end_progress_bars() -> None:
 
 @contextmanager
 def _noting_interrupts() -> Iterator[list[bool]]:
-    """Ctrl-C as Python's default handler takes it (a KeyboardInterrupt), noted in the flag
-    yielded, so that the error it surfaces as from inside a native call still reads as an
-    interrupt. Only in the main thread, and only over the default handler."""
-    noted = [False]
+    """Ctrl-C as Python's default handler takes it (a KeyboardInterrupt), noted in the first
+    flag yielded, so that the error it surfaces as from inside a native call still reads as an
+    interrupt. Once the caller sets the second flag (the command has ended, its line is being
+    printed), a Ctrl-C is only noted: raised there, it would be a traceback. Only in the main
+    thread, and only over the default handler."""
+    noted = [False, False]
     if threading.current_thread() is not threading.main_thread() or (
         signal.getsignal(signal.SIGINT) is not signal.default_int_handler
     ):
@@ -1855,7 +1859,8 @@ def _noting_interrupts() -> Iterator[list[bool]]:
 
     def note(signum, frame):
         noted[0] = True
-        signal.default_int_handler(signum, frame)
+        if not noted[1]:
+            signal.default_int_handler(signum, frame)
 
     signal.signal(signal.SIGINT, note)
     try:

@@ -193,6 +193,31 @@ def test_an_empty_value_is_refused(tmp_path, capsys, monkeypatch, argv, option):
     assert files_under(tmp_path) == set()
 
 
+def test_a_second_ctrl_c_while_the_line_is_printed_changes_nothing(
+    capsys, monkeypatch, python_takes_ctrl_c
+):
+    """The command has ended and its line is on its way out: a Ctrl-C then (the second of two
+    pressed together) is no traceback, and the status is the command's."""
+    import signal
+
+    real = cli._one_line
+
+    def one_line_meanwhile_interrupted(message, *args):
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):  # the handler runs between bytecodes
+            pass
+        return real(message, *args)
+
+    monkeypatch.setattr(cli, "_one_line", one_line_meanwhile_interrupted)
+    try:
+        status = main(["check", "missing.prog"])
+    except KeyboardInterrupt:  # raised, it ends the whole test session: fail this test alone
+        pytest.fail("the Ctrl-C escaped the boundary")
+    assert status == 2
+    assert one_line_error(capsys) == "missing.prog: cannot read: No such file or directory"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+
+
 def test_stdout_on_a_full_device_is_one_line_not_a_traceback():
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full")

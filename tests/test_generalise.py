@@ -213,6 +213,36 @@ def test_shared_failures_script_counts_what_the_suite_scores(tmp_path, capsys, m
     assert out[3] == f"best of them, episode by episode: {1 - lost / 6:.1%}"
 
 
+@pytest.mark.parametrize("gap, by_wall", [(1e-9, False), (1.0, True)])
+def test_shared_failures_script_splits_by_obstacles_near_a_wall(
+    tmp_path, capsys, monkeypatch, gap, by_wall
+):
+    """No obstacle of extra's stands within 1e-9 of a wall, and every one within 1.0: all the
+    episodes and every crash fall on one side of the split."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    seek = tmp_path / "seek.prog"
+    seek.write_text(SEEK)
+    script = Path(__file__).resolve().parents[1] / "scripts" / "shared_failures.py"
+    argv = [str(script), str(seek), "--per-case", "6", "--seed", "3", "--wall-gap", str(gap)]
+    monkeypatch.setattr(sys, "argv", argv)
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(script), run_name="__main__")
+    assert done.value.code == 0
+    split = capsys.readouterr().out.splitlines()[1]
+    ours, _, _ = run_case(parse(SEEK), None, episodes("extra", 6, 3), "cyclic")
+    won = f"{sum(s.success for s in ours) / 6:.1%} of 6"
+    crashes = sum(s.crashed for s in ours)
+    near, rest = (won, "none") if by_wall else ("none", won)
+    assert split.strip() == (
+        f"with an obstacle within {gap:g} of a wall: {near}; the rest: {rest}; "
+        f"crashes into one by a wall: {crashes if by_wall else 0}, "
+        f"in the open: {0 if by_wall else crashes}"
+    )
+
+
 @pytest.mark.parametrize(
     "args, says",
     [
@@ -220,6 +250,7 @@ def test_shared_failures_script_counts_what_the_suite_scores(tmp_path, capsys, m
         (["bad.prog"], "bad.prog:1:"),
         (["seek.prog", "--per-case", "0"], "argument --per-case: must be >= 1, got 0"),
         (["seek.prog", "--case", "walls"], "argument --case: invalid choice: 'walls'"),
+        (["seek.prog", "--wall-gap", "0"], "argument --wall-gap: must be > 0, got 0"),
     ],
 )
 def test_shared_failures_script_keeps_the_commands_contract(

@@ -10,7 +10,7 @@ the programs fail on different episodes rather than on ones no program of theirs
 
 With ``--wall-gap G`` each program's success is also split between the episodes where some
 obstacle stands less than G from a wall (one that the disc, running along that wall, meets with
-no way past it between the two) and the rest, and its crashes are counted by what they hit: such
+no room, or barely room, to pass between the two) and the rest, and its crashes are counted by what they hit: such
 an obstacle, or one in the open.
 """
 

@@ -235,11 +235,47 @@ def test_shared_failures_script_splits_by_obstacles_near_a_wall(
     ours, _, _ = run_case(parse(SEEK), None, episodes("extra", 6, 3), "cyclic")
     won = f"{sum(s.success for s in ours) / 6:.1%} of 6"
     crashes = sum(s.crashed for s in ours)
+    assert crashes > 0  # so the count of crashes by what they hit is put to the test
     near, rest = (won, "none") if by_wall else ("none", won)
     assert split.strip() == (
         f"with an obstacle within {gap:g} of a wall: {near}; the rest: {rest}; "
         f"crashes into one by a wall: {crashes if by_wall else 0}, "
         f"in the open: {0 if by_wall else crashes}"
+    )
+
+
+def test_shared_failures_split_counts_each_crash_against_the_box_it_hit():
+    """One box by a wall and one in the open: an episode is by a wall if any box is, and each
+    crash counts against the box nearest where the disc stopped."""
+    import runpy
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from leaps_mj.sim.arena import Box
+    from leaps_mj.sim.cases import Episode
+    from leaps_mj.sim.variants import Variant
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "shared_failures.py"
+    by_walls = runpy.run_path(str(script))["by_walls"]
+    by_wall = Box(0.5, 0.93, 0.05, 0.05)  # 0.02 from the top wall
+    central = Box(0.5, 0.5, 0.1, 0.1)
+    mixed = Episode(Variant(obstacles=(central, by_wall)), (0.0, 0.0), (0.2, 0.2, 0.0))
+    open_only = Episode(Variant(obstacles=(central,)), (0.0, 0.0), (0.2, 0.2, 0.0))
+
+    def run(success, crashed, at=(0.2, 0.2)):
+        return SimpleNamespace(success=success, crashed=crashed, poses=np.array([[*at, 0.0]]))
+
+    eps = [mixed, mixed, mixed, open_only, open_only]
+    runs = [
+        run(False, True, (0.5, 0.86)),  # stopped on the box by the wall
+        run(False, True, (0.5, 0.38)),  # on the central block
+        run(True, False),
+        run(True, False),
+        run(False, True, (0.62, 0.5)),  # on the central block
+    ]
+    assert by_walls(runs, eps, 0.06).strip() == (
+        "with an obstacle within 0.06 of a wall: 33.3% of 3; the rest: 50.0% of 2; "
+        "crashes into one by a wall: 1, in the open: 2"
     )
 
 

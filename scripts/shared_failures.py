@@ -10,8 +10,8 @@ the programs fail on different episodes rather than on ones no program of theirs
 
 With ``--wall-gap G`` each program's success is also split between the episodes where some
 obstacle stands less than G from a wall (one that the disc, running along that wall, meets with
-no room, or barely room, to pass between the two) and the rest, and its crashes are counted by what they hit: such
-an obstacle, or one in the open.
+no room, or barely room, to pass between the two) and the rest, and its crashes are counted by
+what they hit: such an obstacle, or one in the open.
 """
 
 from __future__ import annotations

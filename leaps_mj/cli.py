@@ -831,10 +831,19 @@ def _add_search(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--starts",
         type=_int_in(1, 16),
-        default=REFINE_STARTS,
+        default=None,
         help="with --refine: programs refined, two at a time on two cores: CEM's best and the "
         "best of STARTS-1 more first-iteration populations; the end fittest on 1,024 training "
-        f"starts a corner (after --tune) is kept (default {REFINE_STARTS})",
+        f"starts a corner (after --tune) is kept (default {REFINE_STARTS}; 1 with --from)",
+    )
+    p.add_argument(
+        "--from",
+        dest="start",
+        default=None,
+        metavar="PROG",
+        help="start from this program file instead of CEM (no VAE or meta-controller is "
+        "loaded): its numbers polished if --polish-evals says so, then pruned, refined and "
+        "tuned as CEM's best would be; tune a hand-written sketch first (leaps-mj tune)",
     )
     p.add_argument(
         "--tune",
@@ -866,7 +875,13 @@ def _add_baseline(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_search(args: argparse.Namespace) -> int:
+    if args.start is not None:
+        return _search(args, method="program", use_ppo=False)
     return _search(args, method="cem", use_ppo=not args.no_ppo)
+
+
+_CEM_ONLY = ("vae", "ppo", "no_ppo", "budget", "iterations", "population", "sigma", "restarts")
+_CEM_ONLY += ("no_while",)  # search's options that shape CEM or its decoding: not with --from
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
@@ -960,7 +975,7 @@ def _load_neural_policy(path: str):
     return model
 
 
-def _search_config(args: argparse.Namespace, method: str):
+def _search_config(args: argparse.Namespace, method: str, start: str | None = None):
     from dataclasses import replace
 
     from leaps_mj.search.cem import CEMConfig
@@ -997,7 +1012,7 @@ def _search_config(args: argparse.Namespace, method: str):
             refine=RefineConfig(
                 rounds=getattr(args, "refine", 0),
                 chains=getattr(args, "chains", REFINE_CHAINS),
-                starts=getattr(args, "starts", REFINE_STARTS),
+                starts=_refine_starts(args, method),
                 tune_evals=getattr(args, "tune", REFINE_TUNE),
                 # --tune 0: the choice as it was before the tuning, by the search's fitness
                 **(
@@ -1012,9 +1027,24 @@ def _search_config(args: argparse.Namespace, method: str):
             heldout_per_corner=args.heldout_per_corner,
             workers=args.workers,
             arena=args.arena,
+            start=start,
         )
     except ValueError as e:
         raise UsageError(f"leaps-mj {args.command}: {e}") from e
+
+
+def _refine_starts(args: argparse.Namespace, method: str) -> int:
+    """Programs the refinement refines: ``--starts``, by default REFINE_STARTS, or the one
+    program of ``--from`` (more is refused: there are no first-iteration bests to add)."""
+    starts = getattr(args, "starts", None)
+    if method != "program":
+        return REFINE_STARTS if starts is None else starts
+    if starts not in (None, 1):
+        raise UsageError(
+            f"leaps-mj {args.command}: --starts {starts}: --from refines the one program it "
+            "names (--starts goes with CEM)"
+        )
+    return 1
 
 
 def _corners_only(args: argparse.Namespace, option: str) -> None:
@@ -1047,8 +1077,17 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 
     out = Path(args.out)
     _check_out(out, search_files(not args.no_video, args.arena is not None))
-    cfg = _search_config(args, method)
-    vae, vae_path = _load_vae_arg(args.vae)
+    start = None
+    if method == "program":
+        for name in _CEM_ONLY:
+            if getattr(args, name) not in (None, False):
+                flag = "--" + name.replace("_", "-")
+                raise UsageError(
+                    f"leaps-mj search: {flag} goes with CEM; --from starts from a program"
+                )
+        start = to_text(_read_program(args.start))
+    cfg = _search_config(args, method, start)
+    vae, vae_path = _load_vae_arg(args.vae) if method != "program" else (None, None)
     mc, mc_path = None, None
     if use_ppo:
         from leaps_mj.search.ppo import load_meta_controller, shipped_meta_controller_path
@@ -1070,6 +1109,9 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 
         if method == "cem":
             bar = tqdm(total=cfg.cem.iterations, unit="it", desc="cem", file=sys.stderr)
+        elif method == "program":  # no method: the polish and the refinement name themselves
+            fmt = "{desc} {postfix} [{elapsed}]"
+            bar = tqdm(total=None, desc="start", bar_format=fmt, file=sys.stderr)
         else:
             total = cfg.episode_budget
             bar = tqdm(total=total, unit="ep", desc=method, file=sys.stderr)
@@ -1101,6 +1143,8 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
             )
 
     sources = {"vae": vae_path, "meta_controller": mc_path if mc is not None else None}
+    if method == "program":
+        sources["program"] = args.start
     result = run_search(vae, cfg, mc, on_iteration, on_polish, sources, on_refine)
     if bar is not None:
         bar.close()
@@ -1116,6 +1160,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     # the header of best.prog names every option that shapes the program (goal, seed, arena,
     # training distribution and refinement are added from the config)
     for flag, value in (
+        ("--from", getattr(args, "start", None)),
         ("--vae", args.vae),
         ("--ppo", getattr(args, "ppo", None)),
         ("--budget", args.budget),
@@ -1155,6 +1200,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
     )
     if result.refined is not None:
         r = result.refined
+        first = "the given program" if cfg.method == "program" else "CEM's best"
         corners = cfg.fitness.train_on == "corners"
         chains = len({x.chain for x in r.rounds})
         rounds = len({(x.chain, x.round) for x in r.rounds if x.round > 0}) + 1
@@ -1178,10 +1224,10 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
                 + (
                     "s (CEM's best first, then first-iteration bests)"
                     if len(result.refinements) > 1
-                    else " (CEM's best)"
+                    else f" ({first})"
                 )
                 + f", fitness at the end {ends}{chosen}: "
-                + ("CEM's best" if r.origin == 0 else f"start {r.origin + 1}")
+                + (first if r.origin == 0 else f"start {r.origin + 1}")
                 + " kept"
             )
         print(

@@ -13,21 +13,30 @@ from typing import Any
 import numpy as np
 
 from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.printer import to_line, to_text
 from leaps_mj.dsl.simplify import simplify
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
 from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
-from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_episodes
+from leaps_mj.search.fitness import (
+    FitnessConfig,
+    FitnessPool,
+    ProgramScore,
+    canonical,
+    training_episodes,
+)
 from leaps_mj.search.refine import RefineConfig, RefineResult, refine_all
 from leaps_mj.sim.variants import BASE, Variant
 
 RESULT_SCHEMA = 1
 SCHEMA_VERSION_NEURAL = 1  # result.json of the ppo-neural baseline
-METHODS = ("cem", "random", "hill-climb")
+METHODS = ("cem", "random", "hill-climb", "program")
 """``cem``: latent CEM (from the meta-controller, or the prior); ``random``: the best of prior
-samples (LEAPS's "rand"); ``hill-climb``: program-space hill climbing (Carvalho et al. 2024)."""
+samples (LEAPS's "rand"); ``hill-climb``: program-space hill climbing (Carvalho et al. 2024);
+``program``: no method, a given program (``SearchConfig.start``, ``search --from``) in its place,
+so that the polish, the refinement and the choice's tuning start from it."""
 DEFAULT_BUDGET = 50_000
 """Program episodes per searched corner for every method (CEM stops at its iterations or here):
 ~50 s for one corner on 2 cores, ~3.5 minutes for all four."""
@@ -63,6 +72,9 @@ class SearchConfig:
     """The arena variant searched and judged in (None: the packaged arena); with
     ``fitness.train_on`` other than corners, training draws from the cases instead and only the
     held-out judgement uses it."""
+    start: str | None = None
+    """With ``method`` ``program``: the program text the later stages start from (it alone is
+    refined: ``refine.starts`` must be 1)."""
 
     def __post_init__(self) -> None:
         if not self.goals:
@@ -77,6 +89,12 @@ class SearchConfig:
             raise ValueError(f"heldout_per_corner must be >= 0, got {self.heldout_per_corner}")
         if self.workers < 0:
             raise ValueError(f"workers must be >= 0, got {self.workers}")
+        if (self.method == "program") != (self.start is not None):
+            raise ValueError("a start program goes with method 'program', and only with it")
+        if self.method == "program" and self.refine.starts != 1:
+            raise ValueError(
+                f"a search from a program refines that one program, not {self.refine.starts}"
+            )
 
     @property
     def episode_budget(self) -> int:
@@ -180,7 +198,8 @@ def run_search(
     """Searches one program for ``cfg.goals`` and judges it on held-out starts.
 
     Args:
-        vae: The program VAE (its masked greedy decode turns latents into programs).
+        vae: The program VAE (its masked greedy decode turns latents into programs); None with
+            method ``program``, which decodes nothing.
         cfg: The search.
         meta_controller: Warm start: CEM begins at the mean of its latents for the training
             starts; None begins at the prior's mean.
@@ -207,7 +226,10 @@ def run_search(
             cpairs, carenas = training_episodes(layout, cfg.goals, ccfg, cfg.arena)
             cpool = stack.enter_context(FitnessPool(cpairs, ccfg, cfg.workers, carenas))
         torch.set_num_threads(1)
-        if meta_controller is not None and cfg.method == "cem":
+        if cfg.method == "program":
+            init_name = "the given program"
+            given = canonical(parse(cfg.start, "the start program"))
+        elif meta_controller is not None and cfg.method == "cem":
             from leaps_mj.sim.observation import ObservationBuilder
 
             o = np.stack(
@@ -222,11 +244,13 @@ def run_search(
             init = np.zeros(vae.config.latent_dim)  # the prior's mean
             init_name = "prior"
         rng = np.random.default_rng([cfg.seed, 2])
-        decode = vae.decode
+        decode = vae.decode if vae is not None else None
         if cfg.cem.no_while:
             decode = functools.partial(vae.decode, forbid=(Tok.WHILE,))
         budget = cfg.episode_budget
-        if cfg.method == "cem":
+        if cfg.method == "program":
+            result = CEMResult(best=Found(given, None, pool.score([given])[0]))
+        elif cfg.method == "cem":
             ccfg = replace(cfg.cem, evaluations=budget)
             result = cem(decode, pool, init, ccfg, rng, on_iteration)
         elif cfg.method == "random":

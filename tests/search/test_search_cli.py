@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -294,6 +295,97 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     assert 1 <= len(doc["refine"]["rounds"]) <= 3
     assert main([*doc["eval_command"].split()[1:], "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["overall"] == doc["heldout"]["overall"]
+
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+FROM = ["--goal", "1,1", "--train-per-corner", "4", "--heldout-per-corner", "8", "--no-video"]
+
+
+def _tiny_refinement(monkeypatch):
+    """The CLI sets rounds, chains, starts and tuning; the grid and the race are test_refine's."""
+    from dataclasses import replace
+
+    import leaps_mj.search.search as search_mod
+    from tests.search.test_refine import TINY
+
+    real = search_mod.run_search
+
+    def tiny(vae, cfg, *args, **kwargs):
+        r = cfg.refine
+        small = replace(
+            TINY, rounds=r.rounds, chains=r.chains, starts=r.starts, tune_evals=r.tune_evals
+        )
+        return real(vae, replace(cfg, refine=small), *args, **kwargs)
+
+    monkeypatch.setattr(search_mod, "run_search", tiny)
+
+
+def test_search_from_a_program_refines_it_without_cem_or_the_vae(tmp_path, capsys, monkeypatch):
+    """--from puts a program where CEM's best would be: no VAE is loaded, nothing is decoded,
+    and the refinement and the choice's tuning start from it; the header finds it again."""
+    import leaps_mj.vae.checkpoint as checkpoint
+
+    def no_vae(*args, **kwargs):
+        raise AssertionError("search --from loaded a VAE")
+
+    monkeypatch.setattr(checkpoint, "load_vae", no_vae)
+    _tiny_refinement(monkeypatch)
+    start = str(EXAMPLES / "two_rules.prog")
+    out = tmp_path / "s"
+    args = ["search", "--from", start, *FROM, "--refine", "1", "--tune", "64", "--no-progress"]
+    assert main([*args, "--out", str(out)]) == 0
+    doc = json.loads((out / "result.json").read_text())
+    printed, _ = capsys.readouterr()
+    assert doc["method"] == "program" and doc["init"] == "the given program"
+    assert doc["sources"] == {"vae": None, "meta_controller": None, "program": start}
+    assert doc["iterations"] == [] and doc["config"]["refine"]["starts"] == 1
+    assert "refined 1 program (the given program)" in printed
+    from leaps_mj.dsl.parser import parse
+    from leaps_mj.dsl.printer import to_text
+
+    given = to_text(parse(Path(start).read_text()))
+    assert doc["cem_best"]["text"] == given and doc["config"]["start"] == given
+    refine = doc["refine"]
+    assert refine["start"]["line"] == doc["refine_starts"][0]["start"]["line"]
+    assert refine["best"]["fitness"]["fitness"] >= refine["start"]["fitness"]["fitness"]
+    if doc["best"]["text"] != given:  # the start's own held-out figure stays beside the end's
+        assert doc["heldout_before_polish"] != doc["heldout"]
+    header = (out / "best.prog").read_text().splitlines()[0]
+    assert header.startswith(f"# found by: leaps-mj search --from {start} ")
+    assert "--starts 1 --tune 64 " in header
+    command = header.removeprefix("# found by: leaps-mj ").rsplit(" (", 1)[0].split()
+    again = tmp_path / "again"
+    rest = ["--heldout-per-corner", "8", "--no-video", "--no-progress"]
+    assert main([*command, "--out", str(again), *rest]) == 0
+    assert json.loads((again / "result.json").read_text())["best"]["text"] == doc["best"]["text"]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--iterations", "2"], "--iterations goes with CEM; --from starts from a program"),
+        (["--no-ppo"], "--no-ppo goes with CEM"),
+        (["--vae", "v.pt"], "--vae goes with CEM"),
+        (["--starts", "2"], "--starts 2: --from refines the one program it names"),
+    ],
+)
+def test_search_from_refuses_cems_options_with_one_line(tmp_path, capsys, extra, message):
+    out = tmp_path / "x"
+    args = ["search", "--from", str(EXAMPLES / "two_rules.prog"), *FROM, "--out", str(out), *extra]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not out.exists()
+
+
+def test_search_from_a_bad_program_names_its_file_line_and_column(tmp_path, capsys):
+    bad = tmp_path / "bad.prog"
+    bad.write_text("IF FACING_GOAL 0.5 {\n  TURN 0.3\n  MOVE 9\n}\n")
+    out = tmp_path / "x"
+    assert main(["search", "--from", str(bad), *FROM, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{bad}:3:")
+    assert not out.exists()
 
 
 def test_kinematic_physics_finds_mujocos_program_and_is_checked_on_mujoco(tmp_path, capsys):

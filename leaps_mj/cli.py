@@ -1104,14 +1104,12 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
                 file=sys.stderr,
             )
     bar = None
-    if not args.no_progress:
+    # --from runs no method to count: its refinement prints a line a round, as without a bar
+    if not args.no_progress and method != "program":
         from tqdm import tqdm
 
         if method == "cem":
             bar = tqdm(total=cfg.cem.iterations, unit="it", desc="cem", file=sys.stderr)
-        elif method == "program":  # no method: the polish and the refinement name themselves
-            fmt = "{desc} {postfix} [{elapsed}]"
-            bar = tqdm(total=None, desc="start", bar_format=fmt, file=sys.stderr)
         else:
             total = cfg.episode_budget
             bar = tqdm(total=total, unit="ep", desc=method, file=sys.stderr)

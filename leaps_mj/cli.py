@@ -7,6 +7,7 @@ import errno
 import math
 import os
 import re
+import shlex
 import shutil
 import signal
 import sys
@@ -1076,11 +1077,12 @@ def _search(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
     from leaps_mj.search.search import run_search
 
     out = Path(args.out)
-    _check_out(out, search_files(not args.no_video, args.arena is not None))
+    _check_out(out, search_files(not args.no_video, args.arena is not None, method != "program"))
     start = None
     if method == "program":
         for name in _CEM_ONLY:
-            if getattr(args, name) not in (None, False):
+            value = getattr(args, name)
+            if value is not None and value is not False:  # 0 is given (--restarts 0)
                 flag = "--" + name.replace("_", "-")
                 raise UsageError(
                     f"leaps-mj search: {flag} goes with CEM; --from starts from a program"
@@ -1171,7 +1173,7 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
         ("--physics", args.physics if args.physics != "kinematic" else None),
     ):
         if value is not None:
-            who += f" {flag} {value}"
+            who += f" {flag} {shlex.quote(str(value))}"
     for flag, on in (("--no-ppo", getattr(args, "no_ppo", False)), ("--no-while", args.no_while)):
         if on:
             who += f" {flag}"
@@ -1224,9 +1226,12 @@ def _write_search(out: Path, args: argparse.Namespace, result) -> None:
                     if len(result.refinements) > 1
                     else f" ({first})"
                 )
-                + f", fitness at the end {ends}{chosen}: "
-                + (first if r.origin == 0 else f"start {r.origin + 1}")
-                + " kept"
+                + f", fitness at the end {ends}{chosen}"
+                + (  # which refinement's end was kept, when there was a choice
+                    ": " + (first if r.origin == 0 else f"start {r.origin + 1}") + " kept"
+                    if len(result.refinements) > 1
+                    else ""
+                )
             )
         print(
             f"refinement: {rounds} rounds on {chains} chains, {r.evaluations} program episodes on "

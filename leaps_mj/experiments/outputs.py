@@ -14,10 +14,13 @@ from leaps_mj.sim.rollout import Trajectory, rollout
 from leaps_mj.viz import plots
 
 
-def search_files(video: bool, arena: bool) -> list[str]:
+def search_files(video: bool, arena: bool, cem: bool = True) -> list[str]:
     """The files a search writes into its folder, result.json last (its presence means the
-    search is complete): the videos unless ``--no-video``, arena.json with ``--arena``."""
-    names = ["best.prog", "cem.png"] + (["best.mp4", "best.rrd"] if video else [])
+    search is complete): the videos unless ``--no-video``, arena.json with ``--arena``, the CEM
+    curve unless no method ran (``cem`` False: ``search --from``)."""
+    names = (
+        ["best.prog"] + (["cem.png"] if cem else []) + (["best.mp4", "best.rrd"] if video else [])
+    )
     return names + (["arena.json"] if arena else []) + ["result.json"]
 
 
@@ -51,7 +54,7 @@ def write_search(
     )
     command = eval_command(out, result) if cfg.heldout_per_corner > 0 else None
     doc = result_json(result, logged, command)
-    names = search_files(video, cfg.arena is not None)
+    names = search_files(video, cfg.arena is not None, cem=cfg.method != "program")
     with staged([out / n for n in names]) as tmps:
         files = dict(zip(names, tmps, strict=True))
         write_text(
@@ -71,8 +74,9 @@ def write_search(
             + to_text(result.program)
             + "\n",
         )
-        title = f"{who}, goal {goal_arg(cfg.goals)}, seed {cfg.seed}"
-        plots.cem_curve(doc["iterations"], files["cem.png"], title)
+        if "cem.png" in files:
+            title = f"{who}, goal {goal_arg(cfg.goals)}, seed {cfg.seed}"
+            plots.cem_curve(doc["iterations"], files["cem.png"], title)
         if video:
             from leaps_mj.viz.render import write_video
             from leaps_mj.viz.rerun_log import write_rrd

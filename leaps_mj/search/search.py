@@ -91,6 +91,8 @@ class SearchConfig:
             raise ValueError(f"workers must be >= 0, got {self.workers}")
         if (self.method == "program") != (self.start is not None):
             raise ValueError("a start program goes with method 'program', and only with it")
+        if self.method == "program" and self.cem.no_while:
+            raise ValueError("no_while shapes CEM's decoding; a search from a program decodes none")
         if self.method == "program" and self.refine.starts != 1:
             raise ValueError(
                 f"a search from a program refines that one program, not {self.refine.starts}"
@@ -392,7 +394,7 @@ def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -
         "seed": r.config.seed,
         "heldout_seed": r.config.heldout_seed,
         "config": r.config.to_dict(),
-        "episode_budget": r.config.episode_budget,
+        "episode_budget": r.config.episode_budget if r.config.method != "program" else None,
         "method": r.config.method,
         "init": r.init,
         "sources": r.sources,

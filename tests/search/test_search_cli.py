@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 
 import pytest
@@ -332,28 +333,31 @@ def test_search_from_a_program_refines_it_without_cem_or_the_vae(tmp_path, capsy
     _tiny_refinement(monkeypatch)
     start = str(EXAMPLES / "two_rules.prog")
     out = tmp_path / "s"
-    args = ["search", "--from", start, *FROM, "--refine", "1", "--tune", "64", "--no-progress"]
-    assert main([*args, "--out", str(out)]) == 0
+    args = ["search", "--from", start, *FROM, "--refine", "1", "--tune", "64"]
+    assert main([*args, "--out", str(out)]) == 0  # progress on: a line a round, no bar
     doc = json.loads((out / "result.json").read_text())
-    printed, _ = capsys.readouterr()
+    printed, err = capsys.readouterr()
+    assert "# refine start 1, round 1 (chain 1): " in err and "\r" not in err
     assert doc["method"] == "program" and doc["init"] == "the given program"
     assert doc["sources"] == {"vae": None, "meta_controller": None, "program": start}
     assert doc["iterations"] == [] and doc["config"]["refine"]["starts"] == 1
+    assert doc["episode_budget"] is None and not (out / "cem.png").exists()
     assert "refined 1 program (the given program)" in printed
     from leaps_mj.dsl.parser import parse
-    from leaps_mj.dsl.printer import to_text
+    from leaps_mj.dsl.printer import to_line, to_text
 
     given = to_text(parse(Path(start).read_text()))
     assert doc["cem_best"]["text"] == given and doc["config"]["start"] == given
     refine = doc["refine"]
-    assert refine["start"]["line"] == doc["refine_starts"][0]["start"]["line"]
+    assert refine["start"]["line"] == to_line(parse(given))  # the rounds began from it
+    assert doc["refine_starts"][0]["tuned"] is not None  # and the choice's tuning ran
     assert refine["best"]["fitness"]["fitness"] >= refine["start"]["fitness"]["fitness"]
-    if doc["best"]["text"] != given:  # the start's own held-out figure stays beside the end's
-        assert doc["heldout_before_polish"] != doc["heldout"]
+    assert doc["best"]["text"] != given  # changed: the start's own held-out figure stays beside
+    assert doc["heldout_before_polish"] != doc["heldout"]
     header = (out / "best.prog").read_text().splitlines()[0]
-    assert header.startswith(f"# found by: leaps-mj search --from {start} ")
+    assert header.startswith(f"# found by: leaps-mj search --from {shlex.quote(start)} ")
     assert "--starts 1 --tune 64 " in header
-    command = header.removeprefix("# found by: leaps-mj ").rsplit(" (", 1)[0].split()
+    command = shlex.split(header.removeprefix("# found by: leaps-mj ").rsplit(" (", 1)[0])
     again = tmp_path / "again"
     rest = ["--heldout-per-corner", "8", "--no-video", "--no-progress"]
     assert main([*command, "--out", str(again), *rest]) == 0
@@ -366,6 +370,12 @@ def test_search_from_a_program_refines_it_without_cem_or_the_vae(tmp_path, capsy
         (["--iterations", "2"], "--iterations goes with CEM; --from starts from a program"),
         (["--no-ppo"], "--no-ppo goes with CEM"),
         (["--vae", "v.pt"], "--vae goes with CEM"),
+        (["--ppo", "p.zip"], "--ppo goes with CEM"),
+        (["--budget", "10"], "--budget goes with CEM"),
+        (["--population", "8"], "--population goes with CEM"),
+        (["--sigma", "0.5"], "--sigma goes with CEM"),
+        (["--restarts", "0"], "--restarts goes with CEM"),
+        (["--no-while"], "--no-while goes with CEM"),
         (["--starts", "2"], "--starts 2: --from refines the one program it names"),
     ],
 )
@@ -438,3 +448,20 @@ def test_tune_0_turns_the_tuning_off_and_chooses_as_before_it(tmp_path, monkeypa
     assert default == RefineConfig()
     assert off.tune_evals == 0 and off.choose_success_bonus == FitnessConfig().success_bonus
     assert small.tune_evals == 5000 and small.choose_success_bonus == default.choose_success_bonus
+
+
+def test_a_start_program_goes_with_method_program_and_only_with_it():
+    from leaps_mj.search.cem import CEMConfig
+    from leaps_mj.search.refine import RefineConfig
+    from leaps_mj.search.search import SearchConfig
+
+    one = RefineConfig(starts=1)
+    SearchConfig(goals=((1.0, 1.0),), method="program", start="MOVE 0.1", refine=one)
+    for bad in (
+        {"method": "program", "refine": one},  # no program
+        {"method": "cem", "start": "MOVE 0.1"},  # a program CEM would ignore
+        {"method": "program", "start": "MOVE 0.1"},  # six starts of one program
+        {"method": "program", "start": "MOVE 0.1", "refine": one, "cem": CEMConfig(no_while=True)},
+    ):
+        with pytest.raises(ValueError):
+            SearchConfig(goals=((1.0, 1.0),), **bad)

@@ -881,8 +881,11 @@ def _cmd_search(args: argparse.Namespace) -> int:
     return _search(args, method="cem", use_ppo=not args.no_ppo)
 
 
-_CEM_ONLY = ("vae", "ppo", "no_ppo", "budget", "iterations", "population", "sigma", "restarts")
-_CEM_ONLY += ("no_while",)  # search's options that shape CEM or its decoding: not with --from
+# search's options that shape CEM or what it decodes: refused with --from
+_CEM_ONLY = (
+    *("vae", "ppo", "no_ppo", "budget", "iterations", "population", "sigma", "restarts"),
+    "no_while",
+)
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:

@@ -883,7 +883,14 @@ def _cmd_search(args: argparse.Namespace) -> int:
 
 # search's options that shape CEM or what it decodes: refused with --from
 _CEM_ONLY = (
-    *("vae", "ppo", "no_ppo", "budget", "iterations", "population", "sigma", "restarts"),
+    "vae",
+    "ppo",
+    "no_ppo",
+    "budget",
+    "iterations",
+    "population",
+    "sigma",
+    "restarts",
     "no_while",
 )
 

@@ -844,7 +844,8 @@ def _add_search(p: argparse.ArgumentParser) -> None:
         metavar="PROG",
         help="start from this program file instead of CEM (no VAE or meta-controller is "
         "loaded): its numbers polished if --polish-evals says so, then pruned, refined and "
-        "tuned as CEM's best would be; tune a hand-written sketch first (leaps-mj tune)",
+        "tuned as CEM's best would be (with --refine 0 only polished and judged); tune a "
+        "hand-written sketch first (leaps-mj tune)",
     )
     p.add_argument(
         "--tune",

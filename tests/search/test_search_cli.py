@@ -249,7 +249,8 @@ def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, caps
     assert (other / "best.mp4").read_text() == "mine"
 
 
-def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatch):
+def _tiny_refinement(monkeypatch):
+    """The CLI sets rounds, chains, starts and tuning; the grid and the race are test_refine's."""
     from dataclasses import replace
 
     import leaps_mj.search.search as search_mod
@@ -257,14 +258,20 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
 
     real = search_mod.run_search
 
-    def tiny(vae, cfg, *args, **kwargs):  # the CLI sets rounds, chains and starts; the grid and
-        r = cfg.refine  # the race are the unit tests'
+    def tiny(vae, cfg, *args, **kwargs):
+        r = cfg.refine
         small = replace(
             TINY, rounds=r.rounds, chains=r.chains, starts=r.starts, tune_evals=r.tune_evals
         )
         return real(vae, replace(cfg, refine=small), *args, **kwargs)
 
     monkeypatch.setattr(search_mod, "run_search", tiny)
+
+
+def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatch):
+    from tests.search.test_refine import TINY
+
+    _tiny_refinement(monkeypatch)
     doc = _search(  # two workers: the two programs are refined side by side
         tmp_path / "s",
         "--no-ppo",
@@ -300,25 +307,6 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 FROM = ["--goal", "1,1", "--train-per-corner", "4", "--heldout-per-corner", "8", "--no-video"]
-
-
-def _tiny_refinement(monkeypatch):
-    """The CLI sets rounds, chains, starts and tuning; the grid and the race are test_refine's."""
-    from dataclasses import replace
-
-    import leaps_mj.search.search as search_mod
-    from tests.search.test_refine import TINY
-
-    real = search_mod.run_search
-
-    def tiny(vae, cfg, *args, **kwargs):
-        r = cfg.refine
-        small = replace(
-            TINY, rounds=r.rounds, chains=r.chains, starts=r.starts, tune_evals=r.tune_evals
-        )
-        return real(vae, replace(cfg, refine=small), *args, **kwargs)
-
-    monkeypatch.setattr(search_mod, "run_search", tiny)
 
 
 def test_search_from_a_program_refines_it_without_cem_or_the_vae(tmp_path, capsys, monkeypatch):

@@ -97,8 +97,10 @@ def run_script(*args):
 def test_the_script_end_to_end():
     r = run_script("--per-case", "4", "--seed", "0")
     assert r.returncode == 0, r.stderr[-3000:]
-    line = r.stdout.strip().splitlines()[-1]
-    assert line.startswith("extra 4 (seed 0): success ") and "crashes 0.0%" in line
+    first, *split = r.stdout.strip().splitlines()
+    assert first.startswith("extra 4 (seed 0): success ") and "crashes 0.0%" in first
+    counts = [int(line.split(" of ")[-1]) for line in split]  # by a wall, the rest
+    assert len(split) >= 1 and sum(counts) == 4
 
 
 @pytest.mark.parametrize("args", [["--per-case", "0"], ["--case", "nowhere"], ["--seed", "x"]])

@@ -45,7 +45,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation, maximum_filter
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-from shared_failures import wall_gap  # a script beside this one
+from shared_failures import by_a_wall  # a script beside this one
 
 # the commands' error boundary and argument checks: one line and exit 2 for bad input, 130 on
 # Ctrl-C, the traceback for a bug
@@ -334,7 +334,7 @@ def main() -> int:
         f"{crashed.mean():.1%}, out of primitives {(~won & ~crashed).mean():.1%}; "
         f"median primitives to the goal {np.median(steps[won]) if won.any() else float('nan'):g}"
     )
-    near = np.array([any(wall_gap(b, e.arena.size) < 0.06 for b in e.arena.obstacles) for e in eps])
+    near = by_a_wall(eps, 0.06)
     for label, group in (("an obstacle within 0.06 of a wall", near), ("the rest", ~near)):
         if group.any():
             print(f"  {label}: success {won[group].mean():.1%} of {group.sum()}")

@@ -40,10 +40,15 @@ def wall_gap(box, size: tuple[float, float]) -> float:
     return max(min(box.cx - box.hx, w - box.cx - box.hx, box.cy - box.hy, h - box.cy - box.hy), 0)
 
 
+def by_a_wall(eps: list, gap: float) -> np.ndarray:
+    """For each episode, whether some obstacle stands nearer than ``gap`` to a wall."""
+    return np.array([any(wall_gap(b, e.arena.size) < gap for b in e.arena.obstacles) for e in eps])
+
+
 def by_walls(trajectories: list, eps: list, gap: float) -> str:
     """Success apart on the episodes with an obstacle nearer than ``gap`` to a wall and on the
     rest, and the crashes by what they hit (the obstacle nearest the disc where it stopped)."""
-    near = np.array([any(wall_gap(b, e.arena.size) < gap for b in e.arena.obstacles) for e in eps])
+    near = by_a_wall(eps, gap)
     won = np.array([t.success for t in trajectories])
     hit = [0, 0]  # by a wall, in the open
     for t, e in zip(trajectories, eps, strict=True):

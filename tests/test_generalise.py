@@ -251,8 +251,8 @@ def test_shared_failures_split_counts_each_crash_against_the_box_it_hit():
     from pathlib import Path
     from types import SimpleNamespace
 
-    from leaps_mj.sim.arena import Box
     from leaps_mj.sim.cases import Episode
+    from leaps_mj.sim.geometry import Box
     from leaps_mj.sim.variants import Variant
 
     script = Path(__file__).resolve().parents[1] / "scripts" / "shared_failures.py"

@@ -15,7 +15,7 @@ from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.interpreter import MODES
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.search.paths import goal_box, path_map, shortest_path_length
-from leaps_mj.sim.arena import Layout, goal_distance
+from leaps_mj.sim.geometry import Layout, goal_distance
 from leaps_mj.sim.primitives import REWARD
 from leaps_mj.sim.rollout import SCHEMA_VERSION, rollout
 from leaps_mj.sim.starts import sample_start

@@ -19,8 +19,8 @@ from leaps_mj.dsl.interpreter import MODES
 from leaps_mj.dsl.printer import fmt_param, to_line
 from leaps_mj.search.evaluate import is_blocked
 from leaps_mj.sim import cases
-from leaps_mj.sim.arena import Layout
 from leaps_mj.sim.cases import TRAIN_ON
+from leaps_mj.sim.geometry import Layout
 from leaps_mj.sim.starts import sample_start
 from leaps_mj.sim.variants import Variant, sample_free_goal
 from leaps_mj.workers import end_workers, ignore_ctrl_c

@@ -18,8 +18,8 @@ import networkx as nx
 import numpy as np
 import shapely
 
-from leaps_mj.sim.arena import Layout
 from leaps_mj.sim.freespace import free_space, goal_box
+from leaps_mj.sim.geometry import Layout
 
 __all__ = ["free_space", "goal_box", "path_map", "shortest_path_length"]
 

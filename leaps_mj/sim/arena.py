@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import functools
 import importlib.resources
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
+
+from leaps_mj.sim.geometry import Box, Layout
 
 ARENA_XML = "arena.xml"
 """File name of the base arena inside the package's ``assets/`` folder."""
@@ -33,73 +33,6 @@ class ArenaFileError(ValueError):
 def asset_path(name: str = ARENA_XML) -> Path:
     """Path of a packaged asset (``leaps_mj/assets/<name>``), found through importlib.resources."""
     return Path(str(importlib.resources.files("leaps_mj") / "assets" / name))
-
-
-@dataclass(frozen=True)
-class Box:
-    """An axis-aligned obstacle in the plane: centre (cx, cy), half-sizes (hx, hy)."""
-
-    cx: float
-    cy: float
-    hx: float
-    hy: float
-
-    def distance(self, x: float, y: float) -> float:
-        """Distance from (x, y) to the box's surface; 0 inside."""
-        dx = abs(x - self.cx) - self.hx
-        dy = abs(y - self.cy) - self.hy
-        if dx <= 0.0 and dy <= 0.0:
-            return 0.0
-        return math.hypot(max(dx, 0.0), max(dy, 0.0))
-
-
-@dataclass(frozen=True)
-class Layout:
-    """The arena's geometry in the plane, read from a compiled model (arena.xml is the source).
-
-    Attributes:
-        xmin, xmax, ymin, ymax: The walls' inner faces (the unit square in the base arena).
-        obstacles: The obstacle boxes (geoms of the ``obstacles`` body).
-        goals: The goal corners (sites of the ``goals`` body), drawn from when no goal is fixed.
-        goal_half_size: Half-size of a goal region: reached when abs(x - gx) and abs(y - gy) are
-            both below it.
-        agent_radius: Radius of the agent's disc.
-    """
-
-    xmin: float
-    xmax: float
-    ymin: float
-    ymax: float
-    obstacles: tuple[Box, ...]
-    goals: tuple[tuple[float, float], ...]
-    goal_half_size: float
-    agent_radius: float
-
-    def obstacle_distance(self, x: float, y: float) -> float:
-        """Distance from (x, y) to the nearest obstacle surface; 0 inside one (NEAR_OBSTACLE)."""
-        return min((b.distance(x, y) for b in self.obstacles), default=math.inf)
-
-    def border_distance(self, x: float, y: float) -> float:
-        """Perpendicular distance from (x, y) to the nearest wall face (NEAR_BORDER)."""
-        return max(min(x - self.xmin, self.xmax - x, y - self.ymin, self.ymax - y), 0.0)
-
-    def in_goal(self, x: float, y: float, goal: tuple[float, float]) -> bool:
-        """Whether (x, y) lies in the goal region around ``goal``."""
-        h = self.goal_half_size
-        return abs(x - goal[0]) < h and abs(y - goal[1]) < h
-
-    def in_arena(self, x: float, y: float) -> bool:
-        return self.xmin <= x <= self.xmax and self.ymin <= y <= self.ymax
-
-
-def goal_distance(x: float, y: float, goal: tuple[float, float]) -> float:
-    """Euclidean distance from the centre to the goal point (NEAR_GOAL)."""
-    return math.hypot(goal[0] - x, goal[1] - y)
-
-
-def facing_error(x: float, y: float, theta: float, goal: tuple[float, float]) -> float:
-    """Absolute angle in [0, pi] between the heading and the direction to the goal (FACING_GOAL)."""
-    return abs(math.remainder(math.atan2(goal[1] - y, goal[0] - x) - theta, math.tau))
 
 
 class Arena:
@@ -214,7 +147,7 @@ def load_arena(path: str | Path | None = None) -> Arena:
     return _load_cached(str(Path(path) if path is not None else asset_path()))
 
 
-def build_arena(
+def build_model(
     extra_obstacles: Sequence[Box] = (),
     goals: Sequence[tuple[float, float]] | None = None,
     obstacle: Box | None = None,
@@ -223,8 +156,8 @@ def build_arena(
     size: tuple[float, float] | None = None,
     obstacles: Sequence[Box] | None = None,
 ) -> Arena:
-    """An arena variant made in code from the base model (MjSpec); see also
-    :mod:`leaps_mj.sim.variants`, which builds one from a file.
+    """An arena model edited in code from the base model (MjSpec): what
+    :func:`leaps_mj.sim.variants.build_arena` compiles (it also records the arena as data).
 
     Args:
         extra_obstacles: Boxes added to the ``obstacles`` body (same class as the base obstacle).
@@ -267,16 +200,6 @@ def build_arena(
         for i, (gx, gy) in enumerate(goals):
             goal_body.add_site(default=goal_default, name=f"goal_{i}", pos=[gx, gy, z])
     arena = compile_spec(spec, f"variant of {base or asset_path()}")
-    lay = arena.layout
-    if base is None:  # the packaged floor starts at the origin: describe the arena as data
-        from leaps_mj.sim.variants import Variant
-
-        arena.variant = Variant(
-            size=(lay.xmax, lay.ymax),
-            obstacles=lay.obstacles,
-            goals=None if goals is None and size is not None else lay.goals,
-            name="built in code",
-        )
     return arena
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from leaps_mj.sim.arena import Box
+from leaps_mj.sim.geometry import Box
 from leaps_mj.sim.starts import MIN_OBSTACLE_CLEARANCE, sample_start
 from leaps_mj.sim.variants import BASE, Variant, check, sample_free_goal
 

@@ -14,7 +14,8 @@ from gymnasium import spaces
 
 from leaps_mj.dsl.tokens import PARAM_RANGES, Tok
 from leaps_mj.sim import starts
-from leaps_mj.sim.arena import Arena, facing_error, goal_distance, load_arena
+from leaps_mj.sim.arena import Arena, load_arena
+from leaps_mj.sim.geometry import facing_error, goal_distance
 from leaps_mj.sim.observation import OBS_MODES, ObservationBuilder
 from leaps_mj.sim.primitives import DriveConfig, PrimitiveOutcome, RewardConfig, execute_primitive
 from leaps_mj.sim.variants import free_goal_avoiding

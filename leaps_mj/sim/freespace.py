@@ -6,7 +6,7 @@ import math
 
 import shapely
 
-from leaps_mj.sim.arena import Layout
+from leaps_mj.sim.geometry import Layout
 
 QUAD_SEGS = 8
 """Segments per quarter circle of a grown corner: a path is at most ~1e-4 longer than with true

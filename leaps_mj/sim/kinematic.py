@@ -25,8 +25,8 @@ import math
 from typing import NamedTuple
 
 from leaps_mj.dsl.tokens import Tok
-from leaps_mj.sim.arena import Layout, facing_error, goal_distance
 from leaps_mj.sim.env import MOVE_MAX, TURN_MAX, ArenaEnv
+from leaps_mj.sim.geometry import Layout, facing_error, goal_distance
 from leaps_mj.sim.primitives import DRIVE, DriveConfig, reward_terms
 
 _INF = math.inf

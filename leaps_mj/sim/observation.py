@@ -7,7 +7,7 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-from leaps_mj.sim.arena import Layout, facing_error, goal_distance
+from leaps_mj.sim.geometry import Layout, facing_error, goal_distance
 
 GRID_CHANNELS, GRID_SIZE = 16, 32
 GRID_SHAPE = (GRID_CHANNELS, GRID_SIZE, GRID_SIZE)  # (channels, height, width)

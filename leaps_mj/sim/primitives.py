@@ -9,7 +9,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from leaps_mj.sim.arena import Arena, Layout
+from leaps_mj.sim.arena import Arena
+from leaps_mj.sim.geometry import Layout
 
 _mj_step = mujoco.mj_step  # module-level so the benchmark can record the calls
 

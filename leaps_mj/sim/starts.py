@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from leaps_mj.sim.arena import Layout
+from leaps_mj.sim.geometry import Layout
 
 Pose = tuple[float, float, float]
 Goal = tuple[float, float]

@@ -18,14 +18,20 @@ import functools
 import json
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from shapely import box as shp_box
+from shapely import union_all
 
 from leaps_mj.errors import UserError, clip_text
-from leaps_mj.sim.arena import Arena, Box, Layout, build_arena, load_arena
+from leaps_mj.sim.arena import Arena, build_model, load_arena
+from leaps_mj.sim.freespace import free_space, goal_box
+from leaps_mj.sim.geometry import Box, Layout
+from leaps_mj.sim.starts import MIN_OBSTACLE_CLEARANCE
 
 GOAL_KINDS = ("corners", "free")
 FREE_GOAL_MARGIN = 0.15
@@ -106,8 +112,32 @@ def _build(v: Variant) -> Arena:
 def _build_named(v: Variant, name: str) -> Arena:
     if v == BASE and name in ("", BASE.name):
         return load_arena()
-    arena = build_arena(size=v.size, obstacles=v.obstacles, goals=v.goals)
+    arena = build_model(size=v.size, obstacles=v.obstacles, goals=v.goals)
     arena.variant = v
+    return arena
+
+
+def build_arena(
+    extra_obstacles: Sequence[Box] = (),
+    goals: Sequence[tuple[float, float]] | None = None,
+    obstacle: Box | None = None,
+    base: str | Path | None = None,
+    *,
+    size: tuple[float, float] | None = None,
+    obstacles: Sequence[Box] | None = None,
+) -> Arena:
+    """An arena variant made in code from the base model; :func:`load_variant` makes one from
+    a file. The arguments are :func:`leaps_mj.sim.arena.build_model`'s; an arena built from the
+    packaged floor records itself as a :class:`Variant`, so replays draw it."""
+    arena = build_model(extra_obstacles, goals, obstacle, base, size=size, obstacles=obstacles)
+    lay = arena.layout
+    if base is None:  # the packaged floor starts at the origin: describe the arena as data
+        arena.variant = Variant(
+            size=(lay.xmax, lay.ymax),
+            obstacles=lay.obstacles,
+            goals=None if goals is None and size is not None else lay.goals,
+            name="built in code",
+        )
     return arena
 
 
@@ -205,8 +235,6 @@ def check(v: Variant, where: str = "arena") -> None:
             or walled off from some of its starts; free goals with no room to be drawn or
             leaving no start.
     """
-    from shapely import box as shp_box
-
     w, h = v.size
     boxes = [shp_box(b.cx - b.hx, b.cy - b.hy, b.cx + b.hx, b.cy + b.hy) for b in v.obstacles]
     for i, (b, s) in enumerate(zip(v.obstacles, boxes, strict=True)):
@@ -218,8 +246,6 @@ def check(v: Variant, where: str = "arena") -> None:
         for j in range(i):
             if s.intersection(boxes[j]).area > 1e-12:
                 raise VariantError(f"{where}: obstacles[{i}] overlaps obstacles[{j}]")
-    from leaps_mj.sim.freespace import free_space
-
     layout = v.layout
     need = min_area(layout)
     free = free_space(layout)
@@ -255,10 +281,6 @@ def _check_goal_starts(
 ) -> None:
     """A goal must leave room for starts, and every start must be able to reach its region
     (``parts``: the connected pieces of the layout's free space)."""
-    from shapely import box as shp_box
-
-    from leaps_mj.sim.freespace import goal_box
-
     starts = _start_region(layout, goal)
     if starts.area < need:
         raise VariantError(
@@ -320,11 +342,6 @@ def _plain_layout(v: Variant) -> Layout:
 
 def _start_region(layout: Layout, goal: tuple[float, float]):
     """Where sample_start may put a start for ``goal`` (shapely geometry)."""
-    from shapely import box as shp_box
-    from shapely import union_all
-
-    from leaps_mj.sim.starts import MIN_OBSTACLE_CLEARANCE
-
     r, g = layout.agent_radius, layout.goal_half_size
     room = shp_box(layout.xmin + r, layout.ymin + r, layout.xmax - r, layout.ymax - r)
     taken = [
@@ -336,9 +353,6 @@ def _start_region(layout: Layout, goal: tuple[float, float]):
 
 
 def _free_goal_area(layout: Layout) -> float:
-    from shapely import box as shp_box
-    from shapely import union_all
-
     m = FREE_GOAL_MARGIN
     room = shp_box(layout.xmin + m, layout.ymin + m, layout.xmax - m, layout.ymax - m)
     if room.is_empty:

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from leaps_mj.sim.arena import Layout  # noqa: E402
+from leaps_mj.sim.geometry import Layout  # noqa: E402
 
 
 def _save(fig, path: str | Path) -> Path:

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from leaps_mj.sim.arena import Layout, load_arena
+from leaps_mj.sim.arena import load_arena
+from leaps_mj.sim.geometry import Layout
 from leaps_mj.sim.rollout import Trajectory
 
 APP_ID = "leaps_mj"

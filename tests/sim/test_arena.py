@@ -7,14 +7,9 @@ import math
 import mujoco
 import pytest
 
-from leaps_mj.sim.arena import (
-    ArenaFileError,
-    Box,
-    asset_path,
-    build_arena,
-    facing_error,
-    load_arena,
-)
+from leaps_mj.sim.arena import ArenaFileError, asset_path, load_arena
+from leaps_mj.sim.geometry import Box, facing_error
+from leaps_mj.sim.variants import build_arena
 
 
 def test_asset_is_found_through_the_package():

@@ -12,10 +12,11 @@ from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim import starts
-from leaps_mj.sim.arena import Box, build_arena
 from leaps_mj.sim.compiled import arena_of, compile_program, run_episodes
 from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.geometry import Box
 from leaps_mj.sim.kinematic import KinematicWorld
+from leaps_mj.sim.variants import build_arena
 
 
 def _episodes(env: ArenaEnv, n: int, rng: np.random.Generator):

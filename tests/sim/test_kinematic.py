@@ -10,11 +10,12 @@ import pytest
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
 from leaps_mj.sim import starts
-from leaps_mj.sim.arena import Box, build_arena
 from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.geometry import Box
 from leaps_mj.sim.kinematic import KinematicWorld, geometry, kinematic_motion
 from leaps_mj.sim.primitives import score_primitive
 from leaps_mj.sim.rollout import rollout
+from leaps_mj.sim.variants import build_arena
 
 
 def kinematic_primitive(layout, pose, move, turn, goal, timestep):

@@ -8,8 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from leaps_mj.sim.arena import Box, build_arena, load_arena
+from leaps_mj.sim.arena import load_arena
+from leaps_mj.sim.geometry import Box
 from leaps_mj.sim.primitives import DriveConfig, execute_primitive
+from leaps_mj.sim.variants import build_arena
 
 GOAL = (1.0, 1.0)
 

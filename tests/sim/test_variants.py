@@ -13,12 +13,13 @@ import pytest
 from leaps_mj.dsl.parser import parse
 from leaps_mj.search.evaluate import EvalConfig, evaluate, is_blocked, shortest_path
 from leaps_mj.search.paths import goal_box
-from leaps_mj.sim.arena import Box, load_arena
+from leaps_mj.sim.arena import load_arena
 from leaps_mj.sim.cases import CASES, TRAIN_STREAM, episodes, training_episodes
 from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.geometry import Box
 from leaps_mj.sim.rollout import rollout
 from leaps_mj.sim.starts import MIN_OBSTACLE_CLEARANCE, sample_start
-from leaps_mj.sim.variants import BASE, Variant, VariantError, from_dict, load_variant
+from leaps_mj.sim.variants import BASE, Variant, VariantError, build_arena, from_dict, load_variant
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "search"))
 from exact_path import RoundedBox, shortest_path_to_box  # noqa: E402
@@ -301,8 +302,6 @@ def test_an_arena_records_the_variant_it_was_built_from_name_included():
     b = Variant(obstacles=(), name="second").arena()
     assert (a.variant.name, b.variant.name) == ("first", "second")
     assert Variant(name="my copy of the base").arena().variant.name == "my copy of the base"
-    from leaps_mj.sim.arena import build_arena
-
     built = build_arena(extra_obstacles=[Box(0.2, 0.8, 0.05, 0.05)])
     t = rollout(parse("MOVE 0.1"), ArenaEnv(obs_mode="vector", arena=built), seed=0)
     assert t.arena is not None and t.arena.obstacles[1] == Box(0.2, 0.8, 0.05, 0.05)

@@ -21,8 +21,10 @@ import time
 from leaps_mj.dsl.parser import parse
 from leaps_mj.search.cem import Found
 from leaps_mj.search.evaluate import EvalConfig, evaluate
-from leaps_mj.search.fitness import FitnessConfig, FitnessPool, training_episodes
+from leaps_mj.search.fitness import FitnessConfig
+from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.refine import RefineConfig, refine
+from leaps_mj.search.training import training_episodes
 from leaps_mj.sim.arena import load_arena
 
 START = "IF FACING_GOAL 1.188 { MOVE 0.332; TURN 0.378 } ELSE { TURN -0.850 }"

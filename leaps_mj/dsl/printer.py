@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, StmtMemo, While
 
 INDENT = "  "
@@ -73,3 +75,42 @@ def to_line(program: Program) -> str:
     """The canonical form on one line, statements separated by "; " (``parse`` reads it back);
     injective, like :func:`to_text`."""
     return _line(program.body)
+
+
+def canonical(program: Program) -> Program:
+    """The program as its printed text reads back: parameters at the printed precision,
+    statements numbered by the lines they print on. Equal to ``parse(to_text(p))``, source lines
+    included, for every program ``parse`` accepts (a test holds them equal), without making the
+    text: a search canonicalises tens of thousands of candidates, and what it scores is then
+    the file it writes."""
+    body, _ = _canonical_block(program.body, 1)
+    return Program(body)
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def printed_value(value: float) -> float:
+    """A parameter as printed and read back (cached: a race's candidates share their parameters;
+    exact, as -0.0 and 0.0, the one pair of equal keys, both print as 0.000)."""
+    return float(fmt_param(value))
+
+
+def _canonical_block(body: tuple[Stmt, ...], line: int) -> tuple[tuple[Stmt, ...], int]:
+    """The block printed from ``line`` on: its statements, and the line after it."""
+    out: list[Stmt] = []
+    for s in body:
+        if type(s) is Action:
+            out.append(Action(s.kind, printed_value(s.param), line))
+            line += 1
+            continue
+        cond = Cond(s.cond.kind, printed_value(s.cond.threshold), s.cond.nots)
+        if type(s) is While:
+            inner, end = _canonical_block(s.body, line + 1)
+            out.append(While(cond, inner, line))
+        else:
+            then, end = _canonical_block(s.then, line + 1)
+            orelse = None
+            if s.orelse is not None:
+                orelse, end = _canonical_block(s.orelse, end + 1)
+            out.append(If(cond, then, orelse, line))
+        line = end + 1  # the closing brace's line
+    return tuple(out), line

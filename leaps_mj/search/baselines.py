@@ -10,9 +10,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.printer import canonical
 from leaps_mj.search.cem import CEMResult, Found, Iteration
-from leaps_mj.search.fitness import FitnessPool, canonical
 from leaps_mj.search.mutate import MutationConfig, Mutator
+from leaps_mj.search.pool import FitnessPool
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,10 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.parser import parse_tokens
+from leaps_mj.dsl.printer import canonical
 from leaps_mj.dsl.tokens import HAS_PARAM, PARAM_HI, PARAM_LO
-from leaps_mj.search.fitness import FitnessPool, ProgramScore, canonical
+from leaps_mj.search.fitness import ProgramScore
+from leaps_mj.search.pool import FitnessPool
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from leaps_mj.dsl.interpreter import MODES
-from leaps_mj.dsl.printer import to_text
-from leaps_mj.search.fitness import canonical
+from leaps_mj.dsl.printer import canonical, to_text
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import rollout
 

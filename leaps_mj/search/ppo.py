@@ -386,9 +386,8 @@ def load_sb3_policy(path: str | Path, what: str):
 def heldout_report(mc: MetaController, vae, cfg):
     """The ``eval`` yardstick for the meta-controller alone: for each start, the program it
     decodes for that start's observation runs from it (no search)."""
-    from leaps_mj.dsl.printer import to_text
+    from leaps_mj.dsl.printer import canonical, to_text
     from leaps_mj.search.evaluate import EvalReport, corner_starts, score_episode
-    from leaps_mj.search.fitness import canonical
     from leaps_mj.sim.env import ArenaEnv
     from leaps_mj.sim.observation import ObservationBuilder
     from leaps_mj.sim.rollout import rollout

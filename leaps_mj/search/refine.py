@@ -43,11 +43,12 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
 from leaps_mj.dsl.interpreter import COVERAGE_KINDS, Coverage, EndReason, InterpreterConfig
-from leaps_mj.dsl.printer import to_line
+from leaps_mj.dsl.printer import canonical, printed_value, to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
-from leaps_mj.search.fitness import FitnessPool, ProgramScore, canonical, printed_value
+from leaps_mj.search.fitness import ProgramScore
 from leaps_mj.search.mutate import blocks, set_block
+from leaps_mj.search.pool import FitnessPool
 
 
 @dataclass(frozen=True)

@@ -14,20 +14,16 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.parser import parse
-from leaps_mj.dsl.printer import to_line, to_text
+from leaps_mj.dsl.printer import canonical, to_line, to_text
 from leaps_mj.dsl.simplify import simplify
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
 from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
-from leaps_mj.search.fitness import (
-    FitnessConfig,
-    FitnessPool,
-    ProgramScore,
-    canonical,
-    training_episodes,
-)
+from leaps_mj.search.fitness import FitnessConfig, ProgramScore
+from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.refine import RefineConfig, RefineResult, refine_all
+from leaps_mj.search.training import training_episodes
 from leaps_mj.sim.variants import BASE, Variant
 
 RESULT_SCHEMA = 1

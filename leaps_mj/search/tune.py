@@ -12,8 +12,10 @@ from typing import Any
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.search.cem import CEMConfig, Found, parameter_units, polish
-from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_episodes
+from leaps_mj.search.fitness import FitnessConfig, ProgramScore
+from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.refine import RefineConfig
+from leaps_mj.search.training import training_episodes
 from leaps_mj.sim.variants import BASE, Variant
 
 DEFAULT_BUDGET = 10_000_000

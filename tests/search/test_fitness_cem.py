@@ -11,7 +11,9 @@ from leaps_mj.dsl.printer import to_text
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, cem, parameter_units, polish, with_parameters
 from leaps_mj.search.evaluate import EvalConfig, corner_starts, evaluate, is_blocked
-from leaps_mj.search.fitness import FitnessConfig, FitnessPool, ProgramScore, training_starts
+from leaps_mj.search.fitness import FitnessConfig, ProgramScore
+from leaps_mj.search.pool import FitnessPool
+from leaps_mj.search.training import training_starts
 from leaps_mj.sim.arena import load_arena
 
 LAYOUT = load_arena().layout
@@ -187,8 +189,8 @@ def _with_lines(body) -> list:
 
 
 def test_canonical_is_the_printed_text_read_back_lines_included():
+    from leaps_mj.dsl.printer import canonical
     from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-    from leaps_mj.search.fitness import canonical
     from leaps_mj.search.refine import RefineConfig, insertions, prunings
 
     rng = np.random.default_rng(4)
@@ -286,17 +288,17 @@ def test_leaving_a_pool_on_an_interrupt_ends_busy_workers_without_waiting():
 def test_a_second_serial_pool_over_the_same_starts_reuses_what_the_first_built():
     """each() makes a pool per item: over hundreds of layouts, building their arenas again
     would cost seconds an item."""
-    from leaps_mj.search import fitness
+    from leaps_mj.search import pool
 
     cfg = FitnessConfig(per_corner=2, seed=0)
     pairs = training_starts(LAYOUT, LAYOUT.goals[:1], cfg)
     with FitnessPool(pairs, cfg, workers=1) as a:
-        built = fitness._WORKER["envs"]
+        built = pool._worker.envs
         with FitnessPool(list(pairs), cfg, workers=1) as b:
-            assert fitness._WORKER["envs"] is built
+            assert pool._worker.envs is built
             assert a.score([parse("MOVE 0.1")]) == b.score([parse("MOVE 0.1")])
         with FitnessPool(pairs[:1], cfg, workers=1):  # other starts: built for them
-            assert fitness._WORKER["envs"] is not built
+            assert pool._worker.envs is not built
 
 
 def test_serial_pools_over_other_starts_in_one_process_each_score_on_their_own():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from leaps_mj.search.fitness import canonical
+from leaps_mj.dsl.printer import canonical
 from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
 from leaps_mj.search.ppo import PPOConfig, load_meta_controller, train_ppo
 from leaps_mj.sim.env import ArenaEnv

@@ -14,11 +14,12 @@ from hypothesis import strategies as st
 from leaps_mj.dsl.ast import Cond, If, walk
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.parser import parse
-from leaps_mj.dsl.printer import to_line
+from leaps_mj.dsl.printer import canonical, to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.cem import CEMConfig, Found, polish
 from leaps_mj.search.evaluate import evaluate
-from leaps_mj.search.fitness import FitnessConfig, FitnessPool, canonical, training_starts
+from leaps_mj.search.fitness import FitnessConfig
+from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.refine import (
     RefineConfig,
     _race,
@@ -37,6 +38,7 @@ from leaps_mj.search.refine import (
     unchanged,
 )
 from leaps_mj.search.search import SearchConfig, choice_config, result_json, run_search
+from leaps_mj.search.training import training_starts
 from leaps_mj.sim.arena import load_arena
 from leaps_mj.vae.checkpoint import load_vae
 from tests.dsl.strategies import FakeWorld, programs
@@ -248,7 +250,7 @@ SMALL_SEARCH = SearchConfig(
 
 def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
     from leaps_mj.search.cem import cem
-    from leaps_mj.search.fitness import training_episodes
+    from leaps_mj.search.training import training_episodes
 
     vae = load_vae()
     cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=3))
@@ -340,7 +342,7 @@ def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():
 
 def test_a_search_on_layouts_tunes_and_chooses_on_more_layout_episodes():
     """The choice's episodes are the training streams drawn further, layouts and all."""
-    from leaps_mj.search.fitness import training_episodes
+    from leaps_mj.search.training import training_episodes
 
     cfg = replace(
         SMALL_SEARCH,

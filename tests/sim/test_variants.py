@@ -290,7 +290,8 @@ def test_files_no_parser_should_choke_on_are_named(tmp_path):
 
 
 def test_an_empty_floor_still_gets_training_starts():
-    from leaps_mj.search.fitness import FitnessConfig, training_starts
+    from leaps_mj.search.fitness import FitnessConfig
+    from leaps_mj.search.training import training_starts
 
     lay = from_dict({"obstacles": []}).layout
     pairs = training_starts(lay, lay.goals[:1], FitnessConfig(per_corner=8))

@@ -18,13 +18,16 @@ Usage: .venv/bin/python scripts/bench_env.py [--episodes 100] [--rounds 5] [--js
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 
 import mujoco
 import numpy as np
+from machine import describe  # scripts/machine.py
 
+from leaps_mj.cli import boundary
+from leaps_mj.cli.args import Parser, int_in, seed_value
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.tokens import Tok
@@ -208,16 +211,17 @@ def bench_steps(steps: int, seed: int, rounds: int) -> dict[str, float]:
     return {"steps": steps, "seconds": seconds, "steps_per_s": steps / seconds}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100, help="episodes per program")
-    parser.add_argument("--steps", type=int, default=5_000, help="env.step calls (grid obs)")
-    parser.add_argument("--rounds", type=int, default=5, help="repeats; each figure keeps its best")
-    parser.add_argument("--seed", type=int, default=0)
+def main() -> int:
+    parser = Parser(prog="bench_env.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int_in(1), default=100, help="episodes per program")
+    parser.add_argument("--steps", type=int_in(1), default=5_000, help="env.step calls (grid obs)")
+    parser.add_argument("--rounds", type=int_in(1), default=5, help="repeats; each keeps its best")
+    parser.add_argument("--seed", type=seed_value, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     result = {
         "schema_version": SCHEMA_VERSION,
+        "machine": describe(),
         "config": vars(args),
         "mujoco": mujoco.__version__,
         "program_execution_once": bench_programs(args.episodes, args.seed, "once", args.rounds),
@@ -227,7 +231,7 @@ def main() -> None:
     }
     if args.json:
         print(json.dumps(result, indent=2))
-        return
+        return 0
     for key in ("program_execution_once", "program_execution_cyclic"):
         r = result[key]
         print(
@@ -250,7 +254,8 @@ def main() -> None:
         f"{r['compiled_ratio_to_kinematic']:.3f} ({1 / r['compiled_ratio_to_kinematic']:.0f}x); "
         f"returns differing from it: {r['compiled_returns_differing']}"
     )
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(boundary(main, lambda: "bench_env.py"))

@@ -14,20 +14,31 @@ do not depend on the machine; wall time drifts with it, so compare ratios of one
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
+from dataclasses import replace
 
+from machine import describe  # scripts/machine.py
+
+from leaps_mj.cli import boundary
+from leaps_mj.cli.args import Parser, floats, int_in, workers_value
 from leaps_mj.dsl.parser import parse
-from leaps_mj.search.cem import Found
 from leaps_mj.search.evaluate import EvalConfig, evaluate
-from leaps_mj.search.fitness import FitnessConfig
+from leaps_mj.search.fitness import FitnessConfig, Found
 from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.refine import RefineConfig, refine
 from leaps_mj.search.training import training_episodes
+from leaps_mj.search.tuning import TuneConfig
 from leaps_mj.sim.arena import load_arena
 
 START = "IF FACING_GOAL 1.188 { MOVE 0.332; TURN 0.378 } ELSE { TURN -0.850 }"
+
+
+def TUNED(evals: int) -> TuneConfig:  # noqa: N802 - reads as a setting
+    """The rounds' tuning with another budget."""
+    return replace(RefineConfig().round_tuning, evals=evals)
+
 
 ONE_CHAIN = dict(chains=1, prune_tolerance=-1.0)  # the stage before pruning and chains
 
@@ -35,11 +46,13 @@ SETTINGS = {
     # the stage before its screening heats: 16 starts a corner, then its best 4 of 24 tuned on
     # all 256 starts a corner with 12,000 episodes each (today the untuned finalists are kept in
     # the last comparison too)
-    "earlier": dict(race=((16, 24),), polish_per_corner=0, polish_evals=12_000, **ONE_CHAIN),
+    "earlier": dict(
+        race=((16, 24),), round_tuning_per_corner=0, round_tuning=TUNED(12_000), **ONE_CHAIN
+    ),
     "tune-on-64": dict(race=((16, 24),), **ONE_CHAIN),
-    "tune-on-64-3000": dict(race=((16, 24),), polish_evals=3_000, **ONE_CHAIN),
+    "tune-on-64-3000": dict(race=((16, 24),), round_tuning=TUNED(3_000), **ONE_CHAIN),
     "heats": dict(ONE_CHAIN),
-    "tune-on-32-3000": dict(polish_per_corner=32, polish_evals=3_000, **ONE_CHAIN),
+    "tune-on-32-3000": dict(round_tuning_per_corner=32, round_tuning=TUNED(3_000), **ONE_CHAIN),
     "default": {},  # heats, pruning and two chains
 }
 
@@ -68,16 +81,16 @@ def run(name: str, start: str, goal: tuple[float, float], rounds: int, workers: 
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main() -> int:
+    ap = Parser(prog="bench_refine.py", description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
     ap.add_argument("--start", default=START, help="the program refined (one line)")
-    ap.add_argument("--goal", default="1,1")
-    ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--goal", type=lambda t: floats(t, 2), default=[1.0, 1.0], metavar="X,Y")
+    ap.add_argument("--rounds", type=int_in(1), default=3)
+    ap.add_argument("--workers", type=workers_value, default=0)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    goal = tuple(float(v) for v in args.goal.split(","))
+    goal = tuple(args.goal)
     rows = []
     for name in args.only:
         rows.append(run(name, args.start, goal, args.rounds, args.workers))
@@ -94,8 +107,9 @@ def main() -> None:
                 flush=True,
             )
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print(json.dumps({"schema_version": 1, "machine": describe(), "rows": rows}, indent=1))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(boundary(main, lambda: "bench_refine.py"))

@@ -12,13 +12,17 @@ per second and the held-out success. Timings drift ~20% on a shared VM: compare 
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import describe  # scripts/machine.py
+
+from leaps_mj.cli import boundary
+from leaps_mj.cli.args import Parser, seed_value
 
 TARGETS = {"1,1": 60.0, "all": 240.0}
 
@@ -56,14 +60,14 @@ def run(goal: str, seed: int) -> dict:
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = Parser(prog="bench_search.py", description=__doc__.splitlines()[0])
     p.add_argument("--all", action="store_true", help="also time --goal all")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     rows = [run("1,1", args.seed)] + ([run("all", args.seed)] if args.all else [])
     if args.json:
-        print(json.dumps(rows))
+        print(json.dumps({"schema_version": 1, "machine": describe(), "rows": rows}))
         return 0
     for r in rows:
         print(
@@ -75,4 +79,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(boundary(main, lambda: "bench_search.py"))

@@ -15,14 +15,17 @@ Usage: .venv/bin/python scripts/bench_vae.py [--checkpoint CKPT] [--n 10000] [--
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from machine import describe  # scripts/machine.py
 
+from leaps_mj.cli import boundary
+from leaps_mj.cli.args import Parser, int_in, seed_value, threads_value
 from leaps_mj.vae.checkpoint import load_vae, shipped_weights_path
 from leaps_mj.vae.data import to_programs
 
@@ -41,14 +44,14 @@ def best_rate(fn, n: int, rounds: int) -> float:
     return n / best
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main() -> int:
+    ap = Parser(prog="bench_vae.py", description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", default=None, help="default: the shipped VAE")
-    ap.add_argument("--n", type=int, default=10_000, help="latents decoded per round")
-    ap.add_argument("--batch", type=int, default=2000, help="decode batch size")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n", type=int_in(1), default=10_000, help="latents decoded per round")
+    ap.add_argument("--batch", type=int_in(1), default=2000, help="decode batch size")
+    ap.add_argument("--threads", type=threads_value, default=2)
+    ap.add_argument("--rounds", type=int_in(1), default=3)
+    ap.add_argument("--seed", type=seed_value, default=0)
     ap.add_argument("--data", default="data/programs", help="dataset for the test-split rate")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -102,6 +105,7 @@ def main() -> None:
     train_s = info.get("train_seconds")
     report = {
         "schema_version": SCHEMA_VERSION,
+        "machine": describe(),
         "checkpoint": args.checkpoint or str(shipped_weights_path()),
         "threads": args.threads,
         "n": args.n,
@@ -119,7 +123,7 @@ def main() -> None:
     }
     if args.json:
         print(json.dumps(report))
-        return
+        return 0
     print(
         f"VAE {report['checkpoint']} ({args.threads} threads, batches of {args.batch}, "
         f"best of {args.rounds})"
@@ -139,7 +143,8 @@ def main() -> None:
             f"  training time: {train_s:.0f}s summed over epochs (target {TRAIN_TARGET:.0f}s: "
             f"{train_s / TRAIN_TARGET:.2f} of it); wall {info.get('train_wall_seconds_last_run')}s"
         )
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(boundary(main, lambda: "bench_vae.py"))

@@ -21,20 +21,26 @@ from pathlib import Path
 from leaps_mj.atomic import write_text
 
 # the commands' error boundary and argument checks (one line and exit 2 for bad input)
-from leaps_mj.cli import _int_in, _Parser, _seed, boundary
+from leaps_mj.cli import boundary
 from leaps_mj.cli import main as leaps_mj
+from leaps_mj.cli.args import Parser, corners, int_in, seed_value
+from leaps_mj.search.result import read_result
 
 METHODS = ("search", "cem-meta", "cem-prior", "random", "hill-climb")
 
 
 def _run(out: Path, argv: list[str]) -> dict:
+    """The command's result.json, run first unless an earlier comparison left it (read in
+    today's names, whichever version wrote it)."""
     if not (out / "result.json").exists():
         code = leaps_mj(argv)
         if code in (2, 130):  # bad input or Ctrl-C: the command has said so in its one line
             raise SystemExit(code)
         if code != 0:
             sys.exit(f"compare.py: {' '.join(argv)} exited {code}")
-    return json.loads((out / "result.json").read_text())
+    if argv[:2] == ["baseline", "ppo-neural"]:
+        return json.loads((out / "result.json").read_text())
+    return read_result(out / "result.json")
 
 
 def _meta_alone(out: Path, goal: str, seed: int, per_corner: int) -> dict:
@@ -46,12 +52,12 @@ def _meta_alone(out: Path, goal: str, seed: int, per_corner: int) -> dict:
 
     from leaps_mj.search.evaluate import EvalConfig
     from leaps_mj.search.ppo import heldout_report, load_meta_controller
-    from leaps_mj.search.search import HELDOUT_OFFSET, corners_from_text
+    from leaps_mj.search.search import HELDOUT_OFFSET
     from leaps_mj.sim.arena import load_arena
     from leaps_mj.vae import load_vae
 
     torch.set_num_threads(1)
-    goals = corners_from_text(goal, load_arena().layout.goals)
+    goals = corners(goal, load_arena().layout.goals)
     vae = load_vae()
     mc = load_meta_controller(None, vae)
     cfg = EvalConfig(per_corner=per_corner, seed=seed + HELDOUT_OFFSET, mode="cyclic", goals=goals)
@@ -132,12 +138,12 @@ def table(rows: list[dict]) -> list[str]:
 
 
 def main() -> int:
-    p = _Parser(prog="compare.py", description=__doc__.splitlines()[0])
+    p = Parser(prog="compare.py", description=__doc__.splitlines()[0])
     p.add_argument("--goal", default="1,1", help="X,Y or all")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--out", required=True)
-    p.add_argument("--budget", type=_int_in(1), default=None, help="program episodes per method")
-    p.add_argument("--heldout-per-corner", type=_int_in(1), default=1000)
+    p.add_argument("--budget", type=int_in(1), default=None, help="program episodes per method")
+    p.add_argument("--heldout-per-corner", type=int_in(1), default=1000)
     p.add_argument("--train-neural", action="store_true", help="train the PPO policy here")
     args = p.parse_args()
     out = Path(args.out)

@@ -14,6 +14,7 @@ PY=${PYTHON:-.venv/bin/python}
 DATA=${DATA:-data/programs}
 RUN=${RUN:-runs/vae_shipped}
 EPOCHS=${EPOCHS:-10}
+WARMUP=${WARMUP:-200}  # the shipped VAE's warm-up (TrainConfig's default is 2000 since)
 THREADS=${THREADS:-2}
 
 if [[ ! -f "$DATA/train.txt" ]]; then
@@ -23,7 +24,7 @@ resume=()
 if [[ -n "${RESUME:-}" ]]; then resume=(--resume); fi
 start=$(date +%s)
 "$PY" -m leaps_mj.cli train-vae --data "$DATA" --out "$RUN" --epochs "$EPOCHS" --seed 0 \
-  --threads "$THREADS" "${resume[@]}"
+  --warmup-steps "$WARMUP" --threads "$THREADS" "${resume[@]}"
 wall=$(( $(date +%s) - start ))
 "$PY" -m leaps_mj.cli eval-vae "$RUN/checkpoint.pt" --data "$DATA" --split test --json \
   --threads "$THREADS" > "$RUN/eval_test.json"

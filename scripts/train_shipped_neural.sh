@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 PY=${PYTHON:-.venv/bin/python}
 RUN=${RUN:-runs/neural_shipped}
-STEPS=${STEPS:-300000}
+STEPS=${STEPS:-2000000}
 cmd=(baseline ppo-neural --goal all --seed 0 --env-steps "$STEPS" --heldout-per-corner 1000 \
   --out "$RUN")
 "$PY" -m leaps_mj.cli "${cmd[@]}"

@@ -3,22 +3,27 @@ sizes that fit a few minutes on a laptop CPU; a table and one trajectory figure.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from leaps_mj.atomic import staged, write_text
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.dsl.simplify import simplify
+from leaps_mj.experiments.outputs import search_files, write_search
 from leaps_mj.search.cem import CEMConfig
 from leaps_mj.search.evaluate import EvalConfig, corner_starts
 from leaps_mj.search.fitness import FitnessConfig
 from leaps_mj.search.refine import RefineConfig
-from leaps_mj.search.search import SearchConfig, SearchResult, length, run_search
+from leaps_mj.search.result import length
+from leaps_mj.search.search import SearchConfig, SearchResult, run_search
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import rollout
 from leaps_mj.sim.variants import BASE, Variant
+from leaps_mj.viz import plots
 
 
 @dataclass(frozen=True)
@@ -95,12 +100,11 @@ def run_demo(
     out: Path,
     cfg: DemoConfig,
     sources: dict[str, Any],
-    write: Callable[[Path, SearchResult], None],
     on_search: Callable[[str, SearchConfig], None] | None = None,
     on_iteration: Callable | None = None,
     on_refine: Callable | None = None,
 ) -> tuple[list[DemoRow], dict[str, SearchResult]]:
-    """Runs the demo's searches; ``write(dir, result)`` stores each one's outputs."""
+    """Runs the demo's searches, each one's files written into ``out / name`` as it ends."""
     corners = (cfg.arena or BASE).layout.goals
     rows, results = [], {}
     for name, scfg in cfg.searches(corners):
@@ -108,7 +112,7 @@ def run_demo(
             on_search(name, scfg)
         t0 = time.perf_counter()
         result = run_search(vae, scfg, meta_controller, on_iteration, None, sources, on_refine)
-        write(out / name, result)
+        write_demo_search(out / name, result, cfg.video)
         results[name] = result
         overall = result.heldout.overall()
         simple = simplify(result.program).program
@@ -134,6 +138,29 @@ def run_demo(
             )
         )
     return rows, results
+
+
+SUMMARY_FILES = ("trajectories.png", "demo.json")
+"""What the demo writes beside its searches' folders, demo.json last: it says every folder
+beside it is this run's."""
+
+
+def write_demo_search(path: Path, result: SearchResult, video: bool) -> None:
+    """One search's folder. An earlier demo's search there goes first, result.json (which says
+    "whole") before the rest, so that none of its files stays beside this run's."""
+    if (path / "result.json").is_file():
+        for name in reversed(search_files(True, True)):
+            (path / name).unlink(missing_ok=True)
+    write_search(path, result, "demo", video=video)
+
+
+def write_demo_summary(
+    out: Path, rows: list[DemoRow], results: dict[str, SearchResult], cfg: DemoConfig
+) -> None:
+    """trajectories.png (the programs from unseen starts) and demo.json, both or neither."""
+    with staged([out / n for n in SUMMARY_FILES]) as (figure, summary):
+        plots.trajectories(figure_panels(results, cfg), (cfg.arena or BASE).layout, figure)
+        write_text(summary, json.dumps(rows_json(rows, cfg), indent=1))
 
 
 def figure_panels(results: dict[str, SearchResult], cfg: DemoConfig) -> list[tuple[str, list]]:

@@ -44,7 +44,7 @@ class CaseResult:
     """The first episode of the case, for the figure: its arena and both paths."""
 
 
-class _Envs:
+class EnvCache:
     """One env per arena variant met (the model compiled once, cached by the variant)."""
 
     def __init__(self):
@@ -59,12 +59,12 @@ class _Envs:
 
 
 def run_case(
-    program: Program, baseline, eps: list[Episode], mode: str, envs: _Envs | None = None
+    program: Program, baseline, eps: list[Episode], mode: str, envs: EnvCache | None = None
 ) -> tuple[list, list | None, dict]:
     """Scores the program (and the baseline policy, if any) on the same episodes."""
     from leaps_mj.search.neural import policy_episode
 
-    envs = envs or _Envs()
+    envs = envs or EnvCache()
     ours, theirs, example = [], [] if baseline is not None else None, {}
     for k, e in enumerate(eps):
         env = envs(e.arena)
@@ -87,7 +87,7 @@ def run_suite(
     on_case: Callable[[str], None] | None = None,
 ) -> list[CaseResult]:
     """Every case of ``cfg``: the program's and the baseline's summaries on the same episodes."""
-    envs, out = _Envs(), []
+    envs, out = EnvCache(), []
     for name in cfg.cases:
         if on_case is not None:
             on_case(name)

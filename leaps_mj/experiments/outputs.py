@@ -1,4 +1,5 @@
-"""A search's files: best.prog, result.json, the CEM curve, and the best program's video/.rrd."""
+"""The files the commands that find programs write: a search's folder (best.prog, result.json,
+the CEM curve, the best program's video and .rrd), a tuned program, a neural baseline's run."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from typing import Any
 
 from leaps_mj.atomic import staged, write_text
 from leaps_mj.dsl.printer import to_text
-from leaps_mj.search.search import SearchResult, result_json
+from leaps_mj.search.result import result_json
+from leaps_mj.search.search import SearchResult
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import Trajectory, rollout
 from leaps_mj.viz import plots
@@ -27,6 +29,14 @@ def search_files(video: bool, arena: bool, cem: bool = True) -> list[str]:
 def goal_arg(goals) -> str:
     """How ``--goal`` spells these goals: ``all`` or ``X,Y``."""
     return "all" if len(goals) > 1 else f"{goals[0][0]:g},{goals[0][1]:g}"
+
+
+def refine_options(refine) -> str:
+    """The options that set a refinement as the header of best.prog names them."""
+    return (
+        f"--refine {refine.rounds} --chains {refine.chains} --programs {refine.programs} "
+        f"--tune {refine.choice_tuning.evals}"
+    )
 
 
 def eval_command(out: Path, result: SearchResult) -> str:
@@ -63,8 +73,7 @@ def write_search(
             + (f"--train-on {cfg.fitness.train_on} " if cfg.fitness.train_on != "corners" else "")
             + (f"--arena {out / 'arena.json'} " if cfg.arena is not None else "")
             + (
-                f"--refine {cfg.refine.rounds} --chains {cfg.refine.chains} "
-                f"--starts {cfg.refine.starts} --tune {cfg.refine.tune_evals} "
+                refine_options(cfg.refine) + " "
                 if cfg.refine.rounds
                 else "--refine 0 "  # refinement is on by default
                 if who.split()[0] == "search"
@@ -87,3 +96,63 @@ def write_search(
             write_text(files["arena.json"], json.dumps(cfg.arena.to_dict(), indent=1) + "\n")
         write_text(files["result.json"], json.dumps(doc, indent=1))
     return doc, logged
+
+
+# --- leaps-mj tune ------------------------------------------------------------------------------
+
+
+def tune_judge_command(out: Path, cfg, arena_path: str | None) -> str:
+    """The command that judges a tuned program on episodes its tuning never saw (``cfg``: a
+    ``TuneProgramConfig``)."""
+    mode = cfg.fitness.mode
+    if cfg.fitness.train_on != "corners":
+        return f"leaps-mj generalise {out} --per-case 250 --seed 0" + (
+            "" if mode == "cyclic" else f" --mode {mode}"
+        )
+    judge = f"leaps-mj eval {out} --mode {mode} --per-corner 1000 --seed 1000000"
+    judge += "" if len(cfg.goals) > 1 else f" --goal {goal_arg(cfg.goals)}"
+    return judge + ("" if arena_path is None else f" --arena {arena_path}")
+
+
+def tune_header(
+    source: str, cfg, result, judge: str, arena_path: str | None, given: dict
+) -> list[str]:
+    """The comment lines above a tuned program: the command that made it, what the tuning did,
+    and how to judge it. ``given``: the options set otherwise than by default, by name."""
+    fit = cfg.fitness
+    who = f"leaps-mj tune {source} --train-on {fit.train_on} --seed {fit.seed}"
+    who += "" if len(cfg.goals) > 1 else f" --goal {goal_arg(cfg.goals)}"
+    who += "" if arena_path is None else f" --arena {arena_path}"
+    for dest, value in given.items():
+        who += f" --{dest.replace('_', '-')} {value}"
+    b, a = result.before, result.after
+    return [
+        f"# tuned by: {who}",
+        f"# CMA-ES on {result.episodes} training episodes, {result.parameters} parameters, the "
+        f"structure as written: training success {100 * b.success_rate:.1f}% -> "
+        f"{100 * a.success_rate:.1f}% ({result.evaluations} program episodes, "
+        f"{result.seconds:.0f} s)",
+        f"# judge it on episodes it never saw: {judge}",
+    ]
+
+
+def write_tuned(out: Path, header: list[str], program) -> None:
+    """The tuned program under its header, written whole (the folder made if missing)."""
+    with staged([out]) as (tmp,):
+        tmp.write_text("\n".join(header) + "\n" + to_text(program), encoding="utf-8")
+
+
+# --- leaps-mj baseline ppo-neural ---------------------------------------------------------------
+
+
+def write_neural(out: Path, doc: dict, model, curve: list) -> None:
+    """A neural baseline's run: result.json, and the trained policy and its training curve when
+    it trained one (``model`` None: it judged a given policy). All of them or none."""
+    from leaps_mj.search.neural import TRAINED_FILES
+
+    names = [*(TRAINED_FILES if model is not None else []), "result.json"]
+    with staged([out / n for n in names]) as tmps:
+        if model is not None:
+            model.save(tmps[0])
+            plots.training_curve(curve, tmps[1], "PPO on primitives")
+        write_text(tmps[-1], json.dumps(doc, indent=1))

@@ -335,19 +335,13 @@ QUIVER_EPISODES = 16
 def _meta_controller_finals(vae, ppo_dir: Path, seed: int) -> list[dict]:
     """Final pose and success of the meta-controller's own program (one latent per start, no
     search) on QUIVER_EPISODES fresh episodes: the reference's PPO quiver plot."""
-    from leaps_mj.search.latent_env import LatentEnvConfig, LatentProgramEnv
+    from leaps_mj.experiments.figures import meta_controller_finals
     from leaps_mj.search.ppo import load_meta_controller
 
     mc = load_meta_controller(ppo_dir, vae)
-    env = LatentProgramEnv(vae, LatentEnvConfig(mode=mc.card["config"]["env"]["mode"]))
-    out = []
-    for i in range(QUIVER_EPISODES):
-        obs, _ = env.reset(seed=HELDOUT_SEED + seed % 1000 * QUIVER_EPISODES + i)
-        _, _, _, _, info = env.step(mc.latents(obs[None])[0])
-        out.append(
-            {"final": [round(float(v), 4) for v in info["final"]], "success": info["success"]}
-        )
-    return out
+    first = HELDOUT_SEED + seed % 1000 * QUIVER_EPISODES
+    finals = meta_controller_finals(mc, vae, range(first, first + QUIVER_EPISODES))
+    return [{"final": [round(float(v), 4) for v in f.final], "success": f.success} for f in finals]
 
 
 def _cem(c: dict, tmp: Path) -> dict:
@@ -357,7 +351,8 @@ def _cem(c: dict, tmp: Path) -> dict:
     from leaps_mj.search.fitness import FitnessConfig
     from leaps_mj.search.ppo import load_meta_controller
     from leaps_mj.search.refine import RefineConfig
-    from leaps_mj.search.search import SearchConfig, length, run_search
+    from leaps_mj.search.result import length
+    from leaps_mj.search.search import SearchConfig, run_search
     from leaps_mj.sim.env import ArenaEnv
     from leaps_mj.sim.rollout import rollout
     from leaps_mj.vae.checkpoint import load_vae

@@ -1,4 +1,4 @@
-"""CEM in the VAE's latent space: sample -> decode -> evaluate -> select -> update; then polish."""
+"""CEM in the VAE's latent space: sample -> decode -> evaluate -> select -> update."""
 
 from __future__ import annotations
 
@@ -10,16 +10,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from leaps_mj.dsl.ast import Program
-from leaps_mj.dsl.parser import parse_tokens
 from leaps_mj.dsl.printer import canonical
-from leaps_mj.dsl.tokens import HAS_PARAM, PARAM_HI, PARAM_LO
-from leaps_mj.search.fitness import ProgramScore
+from leaps_mj.search.fitness import Found
 from leaps_mj.search.pool import FitnessPool
 
 
 @dataclass(frozen=True)
 class CEMConfig:
-    """The cross-entropy method over latents, with restarts and a parameter polish."""
+    """The cross-entropy method over latents, with restarts."""
 
     population: int = 64
     """Candidates per iteration (the current mean is scored too, as one more)."""
@@ -47,12 +45,6 @@ class CEMConfig:
     """Iterations without a better best before a restart (or the end, when none is left)."""
     restarts: int = 3
     """Restarts from the best latent so far, with the initial sigma."""
-    polish_evals: int = 0
-    """Program episodes for tuning the best program's parameters with its structure fixed
-    (CMA-ES on the parameters as fractions of their ranges); 0 (default) turns the polish off:
-    it raised training fitness every time and held-out success about as often as it lowered it."""
-    polish_sigma: float = 0.1
-    """CMA-ES initial step, as a fraction of each parameter's range."""
 
     def __post_init__(self) -> None:
         checks = {
@@ -65,8 +57,6 @@ class CEMConfig:
             "evaluations": self.evaluations is None or self.evaluations >= 1,
             "patience": self.patience >= 1,
             "restarts": self.restarts >= 0,
-            "polish_evals": self.polish_evals >= 0,
-            "polish_sigma": math.isfinite(self.polish_sigma) and 0.0 < self.polish_sigma <= 1.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -89,15 +79,6 @@ class Iteration:
     sigma: float
     evaluations: int  # program episodes so far (cache hits cost none)
     distinct: int  # distinct programs scored so far
-
-
-@dataclass
-class Found:
-    """The best program of a search stage, with its latent (None once polished) and score."""
-
-    program: Program
-    z: np.ndarray | None
-    score: ProgramScore
 
 
 @dataclass
@@ -184,73 +165,3 @@ def cem(
     result.best = best
     result.seconds = time.perf_counter() - t0
     return result
-
-
-# --- polish: the parameters of a found structure ----------------------------------------------
-
-
-def parameter_slots(program: Program) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Token ids, parameters and the indices of the parameterised tokens of ``program``."""
-    seq = program.to_tokens()
-    idx = np.flatnonzero(HAS_PARAM[seq.ids])
-    return seq.ids, seq.params.astype(np.float64), idx
-
-
-def with_parameters(program: Program, units: np.ndarray) -> Program:
-    """``program`` with its parameters set from fractions of their ranges (rounded to the printed
-    precision, so the text written is the program scored)."""
-    ids, params, idx = parameter_slots(program)
-    lo, hi = PARAM_LO[ids[idx]].astype(np.float64), PARAM_HI[ids[idx]].astype(np.float64)
-    values = np.clip(np.round(lo + np.clip(units, 0.0, 1.0) * (hi - lo), 3), lo, hi)
-    params = params.copy()
-    params[idx] = values
-    return canonical(parse_tokens(ids, params))
-
-
-def parameter_units(program: Program) -> np.ndarray:
-    ids, params, idx = parameter_slots(program)
-    lo, hi = PARAM_LO[ids[idx]].astype(np.float64), PARAM_HI[ids[idx]].astype(np.float64)
-    return (params[idx] - lo) / (hi - lo)
-
-
-def polish(
-    found: Found,
-    pool: FitnessPool,
-    cfg: CEMConfig,
-    seed: int,
-    progress: Callable | None = None,
-    n: int | None = None,
-) -> Found:
-    """Tunes the parameters of ``found.program`` with its structure fixed (CMA-ES, ``cma``),
-    scoring on the first ``n`` training starts (None: all of them).
-
-    Returns the better of the input and the best tuned program (the input when nothing beat it),
-    with scores on those ``n`` starts.
-    """
-    x0 = parameter_units(found.program)
-    if x0.size == 0 or cfg.polish_evals == 0:
-        return found
-    import cma  # ~2.5 s to import (it pulls in scipy.stats): only when the polish runs
-
-    budget = cfg.polish_evals
-    start_evals = pool.evaluations
-    opts = {
-        "bounds": [0.0, 1.0],
-        "seed": seed + 1,  # cma treats 0 as "pick one"
-        "verbose": -9,
-        "popsize": max(8, 4 + int(3 * math.log(x0.size))),
-        "tolfun": 1e-6,
-    }
-    es = cma.CMAEvolutionStrategy(np.clip(x0, 0.02, 0.98), cfg.polish_sigma, opts)
-    best = Found(found.program, found.z, pool.score([found.program], n)[0])
-    while not es.stop() and pool.evaluations - start_evals < budget:
-        xs = es.ask()
-        programs = [with_parameters(found.program, np.asarray(x)) for x in xs]
-        scores = pool.score(programs, n)
-        es.tell(xs, [-s.fitness for s in scores])
-        for p, s in zip(programs, scores, strict=True):
-            if s.fitness > best.score.fitness + 1e-9:
-                best = Found(p, None, s)
-        if progress is not None:
-            progress(best.score.fitness, pool.evaluations - start_evals)
-    return found if best.program is found.program else best

@@ -5,6 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.interpreter import MODES
 from leaps_mj.sim.cases import TRAIN_ON
 
@@ -70,3 +73,12 @@ class ProgramScore:
     fitness: float
     mean_return: float
     success_rate: float
+
+
+@dataclass
+class Found:
+    """A program a search stage found, with its latent (None once edited or tuned) and score."""
+
+    program: Program
+    z: np.ndarray | None
+    score: ProgramScore

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
 from typing import NamedTuple
@@ -13,6 +13,10 @@ import numpy as np
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, corner_starts, score_episode
 
 SHIPPED = "ppo_neural.zip"  # leaps_mj/weights/
+RESULT_SCHEMA = 1
+"""Of a neural baseline's ``result.json``."""
+TRAINED_FILES = ("policy.zip", "training_curve.png")
+"""What a run that trains a policy writes beside its result.json."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +106,54 @@ def train_neural(cfg: NeuralConfig, progress: bool = False):
 
 def shipped_neural_path() -> Path:
     return Path(str(resources.files("leaps_mj") / "weights" / SHIPPED))
+
+
+def load_policy(path: str):
+    """A policy for ``leaps_mj/Arena-v0`` (vector observations), refused if it is not one.
+
+    Raises:
+        CheckpointError: Not a stable-baselines3 PPO policy, or one with other spaces.
+    """
+    from leaps_mj.errors import CheckpointError
+    from leaps_mj.search.ppo import load_sb3_policy
+    from leaps_mj.sim.env import ArenaEnv
+
+    model = load_sb3_policy(path, "a stable-baselines3 PPO policy")
+    env = ArenaEnv(obs_mode="vector")
+    for name in ("observation_space", "action_space"):
+        theirs, ours = getattr(model, name), getattr(env, name)
+        if theirs.shape != ours.shape:
+            raise CheckpointError(
+                f"{path}: its {name} has shape {theirs.shape}, leaps_mj/Arena-v0's {ours.shape}"
+            )
+    return model
+
+
+def neural_result(
+    cfg: NeuralConfig,
+    goals,
+    report: EvalReport,
+    policy: str,
+    seconds: float | None,
+    curve: list,
+    trained: bool,
+) -> dict:
+    """A neural baseline's ``result.json``: its config, budget, training curve and held-out
+    report (its episodes left out)."""
+    heldout = report.to_json()
+    heldout.pop("episodes")
+    return {
+        "schema_version": RESULT_SCHEMA,
+        "method": "ppo-neural",
+        "goals": [list(g) for g in goals],
+        "seed": cfg.seed,
+        "config": asdict(cfg),
+        "policy": policy,
+        "env_steps": cfg.env_steps if trained else None,
+        "seconds": seconds,
+        "curve": curve,
+        "heldout": heldout,
+    }
 
 
 class _Episode(NamedTuple):

@@ -206,7 +206,7 @@ def train_ppo(
         card["seconds_before"] = card.get("seconds", 0.0)
     else:
         if ckpt.exists():
-            raise FileExistsError(f"{run_dir}: holds a run already (--resume continues it)")
+            raise FileExistsError(f"{run_dir}: holds a run already (resume=True continues it)")
         run_dir.mkdir(parents=True, exist_ok=True)
         card = {
             "schema_version": CARD_SCHEMA,

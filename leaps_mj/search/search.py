@@ -1,12 +1,11 @@
-"""A whole search: training starts, warm start, CEM, polish, refinement, the held-out judgement."""
+"""A whole search: training starts, warm start, CEM, refinement, the choice, the judgement."""
 
 from __future__ import annotations
 
 import contextlib
 import functools
-import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -14,28 +13,25 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.parser import parse
-from leaps_mj.dsl.printer import canonical, to_line, to_text
-from leaps_mj.dsl.simplify import simplify
+from leaps_mj.dsl.printer import canonical
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.baselines import HillClimbConfig, hill_climb, random_search
-from leaps_mj.search.cem import CEMConfig, CEMResult, Found, cem, polish
+from leaps_mj.search.cem import CEMConfig, CEMResult, cem
 from leaps_mj.search.evaluate import EvalConfig, EvalReport, evaluate
-from leaps_mj.search.fitness import FitnessConfig, ProgramScore
+from leaps_mj.search.fitness import FitnessConfig, Found, ProgramScore
 from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.refine import RefineConfig, RefineResult, refine_all
 from leaps_mj.search.training import training_episodes
+from leaps_mj.search.tuning import TuneConfig, tune
 from leaps_mj.sim.variants import BASE, Variant
 
-RESULT_SCHEMA = 1
-SCHEMA_VERSION_NEURAL = 1  # result.json of the ppo-neural baseline
 METHODS = ("cem", "random", "hill-climb", "program")
 """``cem``: latent CEM (from the meta-controller, or the prior); ``random``: the best of prior
 samples (LEAPS's "rand"); ``hill-climb``: program-space hill climbing (Carvalho et al. 2024);
-``program``: no method, a given program (``SearchConfig.start``, ``search --from``) in its place,
-so that the polish, the refinement and the choice's tuning start from it."""
+``program``: no method, a given program (``SearchConfig.from_program``, ``search --from``) in its
+place, so that the stages after CEM start from it."""
 DEFAULT_BUDGET = 50_000
-"""Program episodes per searched corner for every method (CEM stops at its iterations or here):
-~50 s for one corner on 2 cores, ~3.5 minutes for all four."""
+"""Program episodes per searched corner for every method (CEM stops at its iterations or here)."""
 HELDOUT_OFFSET = 1_000_000
 """Held-out starts use seed + HELDOUT_OFFSET in the ``eval`` yardstick's (seed, corner) streams,
 apart from the training starts' (seed, corner, TRAIN_STREAM) streams."""
@@ -48,18 +44,20 @@ class SearchConfig:
     goals: tuple[tuple[float, float], ...]
     """Goal corners searched together: one program for all of them."""
     seed: int = 0
-    """Seeds training starts, CEM and polish."""
+    """Seeds the training starts, CEM and every tuning."""
     cem: CEMConfig = field(default_factory=CEMConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
+    tune_first: TuneConfig = field(default_factory=TuneConfig)
+    """A tuning of the method's best program before the refinement (off: the refinement tunes
+    what it keeps)."""
     refine: RefineConfig = field(default_factory=RefineConfig)
-    """After the method (and the polish): enumerated rule insertions on more training starts
-    (5 rounds on 2 chains from each of 6 programs by default, each then tuned on more starts;
-    ``RefineConfig(rounds=0)`` leaves the method's program, as ``leaps-mj baseline`` and
-    ``search --refine 0`` do)."""
+    """After the method: rules listed and added in program space, then the choice
+    (``RefineConfig(rounds=0)`` keeps the method's program, as baselines and ``--refine 0``
+    do)."""
     method: str = "cem"
     """One of METHODS; every method meets the same training starts, budget and yardstick."""
     budget: int | None = None
-    """Program episodes for the method (polish excluded); None: DEFAULT_BUDGET per corner."""
+    """Program episodes for the method; None: DEFAULT_BUDGET per corner."""
     heldout_per_corner: int = 250
     """Held-out starts per corner for the judgement (0: skip it)."""
     workers: int = 0
@@ -68,9 +66,9 @@ class SearchConfig:
     """The arena variant searched and judged in (None: the packaged arena); with
     ``fitness.train_on`` other than corners, training draws from the cases instead and only the
     held-out judgement uses it."""
-    start: str | None = None
+    from_program: str | None = None
     """With ``method`` ``program``: the program text the later stages start from (it alone is
-    refined: ``refine.starts`` must be 1)."""
+    refined: ``refine.programs`` must be 1)."""
 
     def __post_init__(self) -> None:
         if not self.goals:
@@ -85,13 +83,13 @@ class SearchConfig:
             raise ValueError(f"heldout_per_corner must be >= 0, got {self.heldout_per_corner}")
         if self.workers < 0:
             raise ValueError(f"workers must be >= 0, got {self.workers}")
-        if (self.method == "program") != (self.start is not None):
+        if (self.method == "program") != (self.from_program is not None):
             raise ValueError("a start program goes with method 'program', and only with it")
         if self.method == "program" and self.cem.no_while:
             raise ValueError("no_while shapes CEM's decoding; a search from a program decodes none")
-        if self.method == "program" and self.refine.starts != 1:
+        if self.method == "program" and self.refine.programs != 1:
             raise ValueError(
-                f"a search from a program refines that one program, not {self.refine.starts}"
+                f"a search from a program refines that one program, not {self.refine.programs}"
             )
 
     @property
@@ -126,23 +124,25 @@ class SearchResult:
     """The training (goal, start) pairs."""
     cem: CEMResult
     final: Found
-    """After polish, refinement and the choice's tuning (the CEM best when they were off or found
-    nothing), scored on the starts of the stage it came from, with the search's fitness."""
+    """After the first tuning, the refinement and the choice (the method's best when they were
+    off or found nothing), scored on the starts of the stage it came from, with the search's
+    fitness."""
     evaluations: int
     distinct: int
     primitives: int
     seconds: float
     heldout: EvalReport | None = None
-    heldout_before_polish: EvalReport | None = None
+    heldout_cem_best: EvalReport | None = None
+    """The method's own best, judged the same way (CEM's, or the given program)."""
     sources: dict[str, Any] = field(default_factory=dict)
     arenas: list = field(default_factory=list)
     """The arena variant of each training pair (None: the search's arena)."""
     refined: RefineResult | None = None
     """The refinement stage, when it ran: the fittest of ``refinements``."""
     refinements: list[RefineResult] = field(default_factory=list)
-    """One per program refined (``RefineConfig.starts``; the first from CEM's best)."""
-    polished: bool = False
-    """Whether the polish changed CEM's best."""
+    """One per program refined (``RefineConfig.programs``; the first from CEM's best)."""
+    tuned_first: bool = False
+    """Whether the first tuning changed the method's best."""
     final_starts: int = 0
     """Training starts ``final``'s score is on (CEM's, or the refinement's)."""
     mujoco_score: ProgramScore | None = None
@@ -154,42 +154,12 @@ class SearchResult:
         return self.final.program
 
 
-def _heldout_json(r: EvalReport | None) -> dict | None:
-    if r is None:
-        return None
-    doc = r.to_json()
-    doc.pop("episodes")
-    return doc
-
-
-def _refine_json(r: RefineResult | None) -> dict | None:
-    if r is None:
-        return None
-    return {
-        "start": {"line": to_line(r.start.program), "fitness": asdict(r.start.score)},
-        "pruned": {"line": to_line(r.pruned.program), "fitness": asdict(r.pruned.score)},
-        "best": {"line": to_line(r.best.program), "fitness": asdict(r.best.score)},
-        "improved": r.best is not r.start,
-        "origin": r.origin,
-        "training_starts": r.starts,
-        "rounds": [asdict(x) for x in r.rounds],
-        "evaluations": r.evaluations,
-        "seconds": r.seconds,
-    }
-
-
-def length(program: Program) -> dict[str, int]:
-    from leaps_mj.dsl.ast import walk
-
-    return {"statements": sum(1 for _ in walk(program.body)), "tokens": len(program)}
-
-
 def run_search(
     vae,
     cfg: SearchConfig,
     meta_controller=None,
     on_iteration: Callable | None = None,
-    on_polish: Callable | None = None,
+    on_tune: Callable | None = None,
     sources: dict[str, Any] | None = None,
     on_refine: Callable | None = None,
 ) -> SearchResult:
@@ -201,7 +171,7 @@ def run_search(
         cfg: The search.
         meta_controller: Warm start: CEM begins at the mean of its latents for the training
             starts; None begins at the prior's mean.
-        on_iteration, on_polish, on_refine: Progress callbacks.
+        on_iteration, on_tune, on_refine: Progress callbacks.
         sources: What to record of where the VAE and meta-controller came from.
     """
     import torch
@@ -226,7 +196,7 @@ def run_search(
         torch.set_num_threads(1)
         if cfg.method == "program":
             init_name = "the given program"
-            given = canonical(parse(cfg.start, "the start program"))
+            given = canonical(parse(cfg.from_program, "the start program"))
         elif meta_controller is not None and cfg.method == "cem":
             from leaps_mj.sim.observation import ObservationBuilder
 
@@ -259,14 +229,14 @@ def run_search(
         else:
             init_name = "grammar samples"
             result = hill_climb(pool, HillClimbConfig(evaluations=budget), rng, None, on_iteration)
-        final = polish(result.best, pool, cfg.cem, cfg.seed, on_polish)
-        polished = final is not result.best
+        final = tune(result.best, pool, cfg.tune_first, cfg.seed, on_tune)
+        tuned_first = final is not result.best
         refined, refinements, scored_on = None, [], pool  # scored_on: where final's score is
         if rpool is not None:
             founds = [final]
             if cfg.method == "cem":  # the best of further first iterations, own streams each
                 one = replace(cfg.cem, iterations=1, evaluations=None)
-                for k in range(1, cfg.refine.starts):
+                for k in range(1, cfg.refine.programs):
                     rng_k = np.random.default_rng([cfg.seed, 2, k])
                     founds.append(cem(decode, pool, init, one, rng_k).best)
             refinements = refine_all(founds, rpool, cfg.refine, cfg.seed, on_refine)
@@ -298,7 +268,7 @@ def run_search(
         sources=sources or {},
         refined=refined,
         refinements=refinements,
-        polished=polished,
+        tuned_first=tuned_first,
         final_starts=len(scored_on.pairs),
         mujoco_score=mujoco_score,
     )
@@ -306,9 +276,9 @@ def run_search(
         hc = cfg.heldout_config()
         out.heldout = evaluate(final.program, hc)
         if final.program != result.best.program:
-            out.heldout_before_polish = evaluate(result.best.program, hc)
+            out.heldout_cem_best = evaluate(result.best.program, hc)
         else:
-            out.heldout_before_polish = out.heldout
+            out.heldout_cem_best = out.heldout
     return out
 
 
@@ -330,24 +300,23 @@ def choose(
     refinements: list[RefineResult], cfg: SearchConfig, pool: FitnessPool | None
 ) -> RefineResult:
     """The refinement whose program is fittest on ``pool``'s starts (:func:`choice_config`)
-    once the ``tune_top`` fittest there have been tuned there (``RefineConfig.tune_evals``; the
-    tunings side by side in its workers, each on its own: a tuning only gains, so the others
+    once the ``choice_tuned`` fittest there have been tuned there (``RefineConfig.choice_tuning``;
+    the tunings side by side in its workers, each on its own: a tuning only gains, so the others
     cannot win; with no tuning, none is tuned); with no ``pool``, the fittest on its own
     starts. First of equals."""
     if pool is None:
         return max(refinements, key=lambda r: r.best.score.fitness)
-    if cfg.refine.tune_evals == 0 and len(refinements) == 1:
-        return refinements[0]  # nothing to choose or tune (as before the tuning: no episodes)
+    if cfg.refine.choice_tuning.evals == 0 and len(refinements) == 1:
+        return refinements[0]  # nothing to choose or tune: no episodes
     for r, on in zip(refinements, pool.score([r.best.program for r in refinements]), strict=True):
         r.chosen_on = on
-    if cfg.refine.tune_evals == 0:
+    tuning = cfg.refine.choice_tuning
+    if tuning.evals == 0:
         return max(refinements, key=lambda r: r.chosen_on.fitness)
     order = sorted(range(len(refinements)), key=lambda k: -refinements[k].chosen_on.fitness)
-    top = sorted(order[: cfg.refine.tune_top])
-    tune = CEMConfig(
-        polish_evals=cfg.refine.tune_evals * len(cfg.goals), polish_sigma=cfg.refine.tune_sigma
-    )
-    items = [(refinements[k].best.program, tune, cfg.seed + k) for k in top]
+    top = sorted(order[: cfg.refine.choice_tuned])
+    tuning = replace(tuning, evals=tuning.evals * len(cfg.goals))  # its budget is per corner
+    items = [(refinements[k].best.program, tuning, cfg.seed + k) for k in top]
     for k, tuned in zip(top, pool.each(_tune_item, items), strict=True):
         refinements[k].tuned = tuned
     return max((refinements[k] for k in top), key=lambda r: r.tuned.score.fitness)
@@ -356,8 +325,8 @@ def choose(
 def _tune_item(pool: FitnessPool, item: tuple, report: Callable) -> Found:
     """The program tuned on ``pool``'s starts (itself, with its score there, when no tuning
     beat it). Scored here first, so that the tuning's budget goes to its candidates."""
-    program, tune, seed = item
-    return polish(Found(program, None, pool.score([program])[0]), pool, tune, seed)
+    program, tuning, seed = item
+    return tune(Found(program, None, pool.score([program])[0]), pool, tuning, seed)
 
 
 def mujoco_check(program: Program, pool: FitnessPool) -> ProgramScore:
@@ -366,93 +335,3 @@ def mujoco_check(program: Program, pool: FitnessPool) -> ProgramScore:
     cfg = replace(pool.cfg, physics="mujoco")
     with FitnessPool(pool.pairs, cfg, workers=1, arenas=pool.arenas) as check:
         return check.score([program])[0]
-
-
-def program_json(program: Program, score: ProgramScore, z: np.ndarray | None) -> dict[str, Any]:
-    simple = simplify(program).program
-    return {
-        "text": to_text(program),
-        "line": to_line(program),
-        "simplified": to_text(simple),
-        "length": length(program),
-        "simplified_length": length(simple),
-        "fitness": asdict(score),
-        "latent": None if z is None else [float(v) for v in z],
-    }
-
-
-def result_json(r: SearchResult, logged=None, eval_command: str | None = None) -> dict[str, Any]:
-    """The ``result.json`` document (``logged``: the best program's episode from a start)."""
-    doc: dict[str, Any] = {
-        "schema_version": RESULT_SCHEMA,
-        "mode": r.config.fitness.mode,
-        "goals": [list(g) for g in r.config.goals],
-        "seed": r.config.seed,
-        "heldout_seed": r.config.heldout_seed,
-        "config": r.config.to_dict(),
-        "episode_budget": r.config.episode_budget if r.config.method != "program" else None,
-        "method": r.config.method,
-        "init": r.init,
-        "sources": r.sources,
-        "best": program_json(
-            r.final.program, r.final.score, r.cem.best.z if r.final is r.cem.best else None
-        ),
-        "best_mujoco_fitness": None if r.mujoco_score is None else asdict(r.mujoco_score),
-        "cem_best": program_json(r.cem.best.program, r.cem.best.score, r.cem.best.z),
-        "polished": r.polished,
-        "refine": _refine_json(r.refined),
-        "refine_starts": [
-            {
-                "origin": x.origin,
-                "start": {"line": to_line(x.start.program), "fitness": asdict(x.start.score)},
-                "best": {"line": to_line(x.best.program), "fitness": asdict(x.best.score)},
-                "chosen_on": None if x.chosen_on is None else asdict(x.chosen_on),
-                "tuned": None
-                if x.tuned is None
-                else {"line": to_line(x.tuned.program), "fitness": asdict(x.tuned.score)},
-                "evaluations": x.evaluations,
-                "seconds": x.seconds,
-            }
-            for x in r.refinements
-        ],
-        "iterations": [asdict(i) for i in r.cem.iterations],
-        "evaluations": r.evaluations,
-        "distinct_programs": r.distinct,
-        "primitives": r.primitives,
-        "seconds": r.seconds,
-        "cem_seconds": r.cem.seconds,
-        "training_starts": [
-            {"goal": list(g), "start": list(s)}
-            | ({"arena": v.to_dict()} if v is not None and v != r.config.arena else {})
-            for (g, s), v in zip(r.pairs, r.arenas or [None] * len(r.pairs), strict=True)
-        ],
-        "heldout": _heldout_json(r.heldout),
-        "heldout_before_polish": _heldout_json(r.heldout_before_polish),
-        "eval_command": eval_command,
-    }
-    if logged is not None:
-        doc["logged_episode"] = {
-            "start": list(logged.start),
-            "final": list(logged.final),
-            "goal": list(logged.goal),
-            "return": logged.episode_return,
-            "success": logged.success,
-            "trajectory": logged.poses.tolist(),
-        }
-    return doc
-
-
-def corners_from_text(text: str, layout_goals: Sequence[tuple[float, float]]):
-    """``all`` -> every corner; ``X,Y`` -> that corner (ValueError naming the value otherwise)."""
-    if text.strip().lower() == "all":
-        return tuple(layout_goals)
-    try:
-        xy = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        xy = ()
-    if len(xy) != 2 or not all(math.isfinite(v) for v in xy):
-        raise ValueError(f"--goal takes X,Y or all, got {text!r}")
-    if xy not in layout_goals:
-        corners = ", ".join(f"{g[0]:g},{g[1]:g}" for g in layout_goals)
-        raise ValueError(f"--goal {text}: not a goal corner of the arena ({corners}, or all)")
-    return (xy,)

@@ -1,6 +1,6 @@
-"""Tuning a program's numbers with its structure fixed: a person writes the structure (which
-conditions, in which order, which actions), CMA-ES finds the parameters on a search's training
-episodes, success counted first, as the search tunes its own refined programs."""
+"""``leaps-mj tune``: a person writes a program's structure (which conditions, in which order,
+which actions), and the tuning finds its numbers on a search's training episodes, success counted
+first, as the search tunes the programs it chooses between."""
 
 from __future__ import annotations
 
@@ -11,15 +11,15 @@ from typing import Any
 
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.printer import to_text
-from leaps_mj.search.cem import CEMConfig, Found, parameter_units, polish
-from leaps_mj.search.fitness import FitnessConfig, ProgramScore
+from leaps_mj.search.fitness import FitnessConfig, Found, ProgramScore
 from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.refine import RefineConfig
 from leaps_mj.search.training import training_episodes
+from leaps_mj.search.tuning import TuneConfig, parameter_units, tune
 from leaps_mj.sim.variants import BASE, Variant
 
 DEFAULT_BUDGET = 10_000_000
-"""Program episodes: ~2,400 candidates on 4,096 episodes, ~3 min on 2 cores."""
+"""Program episodes the tuning may spend: about 2,400 candidates on 4,096 episodes."""
 
 
 def default_fitness() -> FitnessConfig:
@@ -32,27 +32,26 @@ def default_fitness() -> FitnessConfig:
 
 
 @dataclass(frozen=True)
-class TuneConfig:
+class TuneProgramConfig:
+    """What ``leaps-mj tune`` tunes on, and how."""
+
     goals: tuple[tuple[float, float], ...]
     """The corners trained on with ``train_on`` corners (each draws ``per_corner`` starts)."""
     fitness: FitnessConfig = field(default_factory=default_fitness)
     """The training episodes and the fitness (:func:`default_fitness`); its seed seeds CMA-ES
     too."""
-    budget: int = DEFAULT_BUDGET
-    """Program episodes the tuning may spend (it also stops when CMA-ES converges)."""
-    sigma: float = 0.1
-    """CMA-ES's first step, in units of each parameter's range."""
+    tuning: TuneConfig = TuneConfig(evals=DEFAULT_BUDGET, sigma=0.1)
+    """The budget (it also stops when CMA-ES converges) and the first step."""
     workers: int = 0
+    """Processes; 0: one per core."""
     arena: Variant | None = None
     """With ``train_on`` corners: the arena variant trained in (None: the packaged arena)."""
 
     def __post_init__(self) -> None:
         if not self.goals:
             raise ValueError("tuning needs at least one goal corner")
-        if self.budget < 1:
-            raise ValueError(f"budget must be >= 1 program episode, got {self.budget}")
-        if not 0.0 < self.sigma <= 1.0:
-            raise ValueError(f"sigma must be in (0, 1], got {self.sigma}")
+        if self.tuning.evals < 1:
+            raise ValueError(f"budget must be >= 1 program episode, got {self.tuning.evals}")
 
 
 @dataclass
@@ -68,7 +67,7 @@ class TuneResult:
     seconds: float
     parameters: int
 
-    def to_json(self, cfg: TuneConfig, source: str) -> dict[str, Any]:
+    def to_json(self, cfg: TuneProgramConfig, source: str) -> dict[str, Any]:
         return {
             "schema_version": 1,
             "source": source,
@@ -76,8 +75,8 @@ class TuneResult:
             "config": {
                 "goals": [list(g) for g in cfg.goals],
                 "fitness": asdict(cfg.fitness),
-                "budget": cfg.budget,
-                "sigma": cfg.sigma,
+                "budget": cfg.tuning.evals,
+                "sigma": cfg.tuning.sigma,
                 "arena": cfg.arena.to_dict() if cfg.arena is not None else None,
             },
             "parameters": self.parameters,
@@ -89,8 +88,8 @@ class TuneResult:
         }
 
 
-def run_tune(
-    program: Program, cfg: TuneConfig, progress: Callable[[float, int], None] | None = None
+def tune_program(
+    program: Program, cfg: TuneProgramConfig, progress: Callable[[float, int], None] | None = None
 ) -> TuneResult:
     """Tunes every number of ``program`` (CMA-ES within the parameters' ranges) on the training
     episodes of ``cfg``; the structure stays as written.
@@ -106,8 +105,7 @@ def run_tune(
     pairs, arenas = training_episodes(layout, cfg.goals, cfg.fitness, cfg.arena)
     with FitnessPool(pairs, cfg.fitness, cfg.workers, arenas) as pool:
         before = pool.score([program])[0]
-        polish_cfg = CEMConfig(polish_evals=cfg.budget, polish_sigma=cfg.sigma)
-        found = polish(Found(program, None, before), pool, polish_cfg, cfg.fitness.seed, progress)
+        found = tune(Found(program, None, before), pool, cfg.tuning, cfg.fitness.seed, progress)
         evaluations = pool.evaluations
     return TuneResult(
         program=found.program,

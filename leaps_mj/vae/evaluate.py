@@ -188,3 +188,22 @@ class _Recon:
             sel = scored & (t_ids == t)
             self.abs_by[t] += float(err[sel].sum())
             self.n_by[t] += int(sel.sum())
+
+
+REPORT_SCHEMA = 1
+
+
+def report_json(
+    metrics: VAEMetrics, model_config, checkpoint: str, data: str, split: str, seed: int
+) -> dict:
+    """The ``leaps-mj eval-vae --json`` document (and the shipped ``vae.json``'s core): a metric
+    nothing measured (no prior samples) or one that diverged is null, as JSON has no NaN."""
+    return {
+        "schema_version": REPORT_SCHEMA,
+        "checkpoint": checkpoint,
+        "data": data,
+        "split": split,
+        "seed": seed,
+        "model_config": model_config.to_dict(),
+        "metrics": json_safe(metrics.to_dict()),
+    }

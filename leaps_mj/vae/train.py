@@ -160,7 +160,7 @@ def train(
         model = model_from_checkpoint(ckpt, str(ckpt_path))
         start_epoch, step, history = ckpt["epoch"], ckpt["step"], ckpt["history"]
     elif ckpt_path.exists() and not resume:
-        raise FileExistsError(f"{ckpt_path} exists: pass --resume to continue it, or another --out")
+        raise FileExistsError(f"{ckpt_path} exists: resume it, or train into another folder")
     else:
         ckpt = None
         torch.manual_seed(config.seed)  # entry point: the initial weights

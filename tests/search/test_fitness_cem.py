@@ -1,4 +1,4 @@
-"""CEM on a synthetic fitness, the polish, training starts and the fitness pool."""
+"""CEM on a synthetic fitness, tuning, training starts and the fitness pool."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ from leaps_mj.dsl.ast import Action, Program
 from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.dsl.tokens import Tok
-from leaps_mj.search.cem import CEMConfig, Found, cem, parameter_units, polish, with_parameters
+from leaps_mj.search.cem import CEMConfig, cem
 from leaps_mj.search.evaluate import EvalConfig, corner_starts, evaluate, is_blocked
-from leaps_mj.search.fitness import FitnessConfig, ProgramScore
+from leaps_mj.search.fitness import FitnessConfig, Found, ProgramScore
 from leaps_mj.search.pool import FitnessPool
 from leaps_mj.search.training import training_starts
+from leaps_mj.search.tuning import TuneConfig, parameter_units, tune, with_parameters
 from leaps_mj.sim.arena import load_arena
 
 LAYOUT = load_arena().layout
@@ -56,9 +57,7 @@ def decode_two(z: np.ndarray) -> list[Program]:
 
 def test_cem_finds_the_optimum_of_a_synthetic_fitness():
     pool = SyntheticPool({Tok.MOVE: 0.3, Tok.TURN: -0.6})
-    cfg = CEMConfig(
-        population=32, iterations=30, sigma=0.3, patience=30, polish_evals=0, screen_per_corner=0
-    )
+    cfg = CEMConfig(population=32, iterations=30, sigma=0.3, patience=30, screen_per_corner=0)
     res = cem(decode_two, pool, np.zeros(2), cfg, np.random.default_rng(0))
     move, turn = res.best.program.body
     assert move.param == pytest.approx(0.3, abs=0.01)
@@ -70,9 +69,7 @@ def test_cem_finds_the_optimum_of_a_synthetic_fitness():
 
 
 def test_cem_repeats_under_a_seed_and_restarts_when_stuck():
-    cfg = CEMConfig(
-        population=8, iterations=12, patience=2, restarts=2, polish_evals=0, screen_per_corner=0
-    )
+    cfg = CEMConfig(population=8, iterations=12, patience=2, restarts=2, screen_per_corner=0)
     runs = [
         cem(
             decode_two,
@@ -87,12 +84,12 @@ def test_cem_repeats_under_a_seed_and_restarts_when_stuck():
     assert to_text(runs[0].best.program) == to_text(runs[1].best.program)
 
 
-def test_polish_tunes_parameters_with_the_structure_fixed():
+def test_tuning_finds_parameters_with_the_structure_fixed():
     start = parse("MOVE 0.100; TURN 0.900")
     pool = SyntheticPool({Tok.MOVE: 0.25, Tok.TURN: -0.3})
     found = Found(start, None, pool.score([start])[0])
-    cfg = CEMConfig(polish_evals=400, polish_sigma=0.2)
-    tuned = polish(found, pool, cfg, seed=0)
+    cfg = TuneConfig(evals=400, sigma=0.2)
+    tuned = tune(found, pool, cfg, seed=0)
     assert [s.kind for s in tuned.program.body] == [Tok.MOVE, Tok.TURN]
     assert tuned.score.fitness > found.score.fitness
     assert tuned.program.body[0].param == pytest.approx(0.25, abs=0.02)
@@ -191,7 +188,8 @@ def _with_lines(body) -> list:
 def test_canonical_is_the_printed_text_read_back_lines_included():
     from leaps_mj.dsl.printer import canonical
     from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-    from leaps_mj.search.refine import RefineConfig, insertions, prunings
+    from leaps_mj.search.edits import insertions, prunings
+    from leaps_mj.search.refine import RefineConfig
 
     rng = np.random.default_rng(4)
     sampler = ProgramSampler(SamplerConfig())

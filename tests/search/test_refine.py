@@ -16,29 +16,29 @@ from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.printer import canonical, to_line
 from leaps_mj.dsl.tokens import Tok
-from leaps_mj.search.cem import CEMConfig, Found, polish
-from leaps_mj.search.evaluate import evaluate
-from leaps_mj.search.fitness import FitnessConfig
-from leaps_mj.search.pool import FitnessPool
-from leaps_mj.search.refine import (
-    RefineConfig,
-    _race,
-    _same,
+from leaps_mj.search.cem import CEMConfig
+from leaps_mj.search.edits import (
+    Drop,
+    Guard,
+    Unwrap,
     carried,
     deletion_edits,
     insertion_edits,
     insertions,
-    prune,
     pruning_edits,
     prunings,
-    refine,
-    refine_all,
     replacements,
     structure,
     unchanged,
 )
-from leaps_mj.search.search import SearchConfig, choice_config, result_json, run_search
+from leaps_mj.search.evaluate import evaluate
+from leaps_mj.search.fitness import FitnessConfig, Found
+from leaps_mj.search.pool import FitnessPool
+from leaps_mj.search.refine import RefineConfig, _race, _same, prune, refine, refine_all
+from leaps_mj.search.result import result_json
+from leaps_mj.search.search import SearchConfig, choice_config, run_search
 from leaps_mj.search.training import training_starts
+from leaps_mj.search.tuning import TuneConfig, tune
 from leaps_mj.sim.arena import load_arena
 from leaps_mj.vae.checkpoint import load_vae
 from tests.dsl.strategies import FakeWorld, programs
@@ -51,14 +51,14 @@ TINY = RefineConfig(
     rounds=2,
     per_corner=8,
     race=((2, 8), (4, 4)),
-    polish_top=1,
-    polish_evals=48,
+    finalists=1,
+    round_tuning=TuneConfig(evals=48, sigma=0.15),
     thresholds={Tok.NEAR_OBSTACLE: (0.09,)},
     turns=(1.0,),
     moves=(0.06,),
     prune_beam=4,  # on 8 starts many prunings of a 64-token program tie
     choose_per_corner=16,
-    tune_evals=128,  # two CMA-ES generations on the 16 starts
+    choice_tuning=TuneConfig(evals=128, sigma=0.05),  # two CMA-ES generations on 16 starts
 )
 
 
@@ -102,9 +102,9 @@ def test_every_action_can_be_dropped_from_a_block_that_keeps_another_statement()
         ]
     )  # the IF is no action, and the ELSE's only statement stays
     assert [e for _, e in made] == [
-        ("drop", (), 0),
-        ("drop", ((1, "then"),), 0),
-        ("drop", ((1, "then"),), 1),
+        Drop((), 0),
+        Drop(((1, "then"),), 0),
+        Drop(((1, "then"),), 1),
     ]
     assert not deletion_edits(SEEKER, RefineConfig())  # every block holds one statement
 
@@ -146,8 +146,8 @@ def test_config_is_checked():
         {"race": ()},
         {"race": ((8, 4), (4, 2))},
         {"race": ((4, 4), (8, 8))},
-        {"polish_sigma": 0.0},
-        {"polish_evals": -1},
+        {"finalists": 0},
+        {"programs": 0},
         {"chains": 0},
         {"prune_beam": 0},
     ):
@@ -176,7 +176,7 @@ def test_tuning_on_a_prefix_runs_the_tuned_programs_on_it_alone():
     pairs = training_starts(LAYOUT, LAYOUT.goals[-1:], fit)
     with FitnessPool(pairs, fit, workers=1) as pool:
         found = Found(SEEKER, None, pool.score([SEEKER])[0])
-        tuned = polish(found, pool, CEMConfig(polish_evals=40, polish_sigma=0.3), seed=0, n=2)
+        tuned = tune(found, pool, TuneConfig(evals=40, sigma=0.3), seed=0, n=2)
         assert len(pool.runs[to_line(SEEKER)][0]) == 4
         others = [r for t, (r, _) in pool.runs.items() if t != to_line(SEEKER)]
         assert others and all(len(r) == 2 for r in others)
@@ -194,7 +194,7 @@ def test_refine_adds_the_sidestep_and_repeats_across_workers():
             start = pool.score([SEEKER])[0]
             r = refine(Found(SEEKER, None, start), pool, TINY, seed=0)
         programs.append(to_line(r.best.program))
-        assert r.start.score == start and r.starts == len(pairs)
+        assert r.start.score == start and r.training_starts == len(pairs)
         assert r.best.score.fitness > start.fitness
         assert r.rounds[0].accepted and r.rounds[0].chain == 0
         assert r.best.score.fitness == max(x.best for x in r.rounds)
@@ -219,7 +219,6 @@ def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program(
         workers=1,
         refine=TINY,
     )
-
     from leaps_mj.search.cem import CEMConfig
 
     cfg = replace(cfg, cem=CEMConfig(iterations=1, population=4))
@@ -227,14 +226,14 @@ def test_a_search_with_refinement_records_it_and_is_judged_on_the_final_program(
     doc = json.loads(json.dumps(result_json(r)))
     block = doc["refine"]
     assert block["training_starts"] == TINY.per_corner and block["rounds"]
-    assert block["start"]["line"] == to_line(r.cem.best.program)  # the polish is off
+    assert block["start"]["line"] == to_line(r.cem.best.program)  # no first tuning
     assert doc["config"]["refine"]["rounds"] == 2
     assert r.evaluations > len(r.pairs)  # both pools counted
     fresh = evaluate(r.program, cfg.heldout_config())
     assert fresh.overall() == r.heldout.overall()
     if block["improved"]:
         assert doc["best"]["line"] == block["best"]["line"]
-        assert r.heldout_before_polish is not r.heldout  # CEM's own best, judged alike
+        assert r.heldout_cem_best is not r.heldout  # CEM's own best, judged alike
 
 
 SMALL_SEARCH = SearchConfig(
@@ -253,7 +252,7 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
     from leaps_mj.search.training import training_episodes
 
     vae = load_vae()
-    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=3))
+    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, programs=3))
     r = run_search(vae, cfg)
     assert [x.origin for x in r.refinements] == [0, 1, 2]
     assert r.refinements[0].start.program == r.cem.best.program
@@ -298,10 +297,12 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
         assert r.final is r.cem.best and r.final_starts == len(r.pairs)
     assert all(x.origin == k for k, res in enumerate(r.refinements) for x in res.rounds)
     doc = json.loads(json.dumps(result_json(r)))
-    assert [x["origin"] for x in doc["refine_starts"]] == [0, 1, 2]
-    assert [x["chosen_on"]["fitness"] for x in doc["refine_starts"]] == [s.fitness for s in on_more]
-    assert [x["tuned"] is not None for x in doc["refine_starts"]] == [k in top for k in range(3)]
-    assert [doc["refine_starts"][k]["tuned"]["fitness"]["fitness"] for k in top] == [
+    assert [x["origin"] for x in doc["refined_programs"]] == [0, 1, 2]
+    assert [x["chosen_on"]["fitness"] for x in doc["refined_programs"]] == [
+        s.fitness for s in on_more
+    ]
+    assert [x["tuned"] is not None for x in doc["refined_programs"]] == [k in top for k in range(3)]
+    assert [doc["refined_programs"][k]["tuned"]["fitness"]["fitness"] for k in top] == [
         s.fitness for s in tuned
     ]
     assert doc["refine"]["origin"] == r.refined.origin
@@ -310,14 +311,16 @@ def test_a_search_refines_several_starts_and_keeps_the_fittest_end():
 
 def test_one_refined_program_is_tuned_on_the_choice_starts_too():
     vae = load_vae()
-    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=1))
+    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, programs=1))
     r = run_search(vae, cfg)
     (only,) = r.refinements
     assert r.refined is only and only.chosen_on is not None and only.tuned is not None
     if only.tuned.program != only.best.program:
         assert r.final.program == only.tuned.program
     # no tuning: one program is kept as it ends, with no episodes on the choice's starts
-    off = run_search(vae, replace(cfg, refine=replace(cfg.refine, tune_evals=0)))
+    off = run_search(
+        vae, replace(cfg, refine=replace(cfg.refine, choice_tuning=TuneConfig(evals=0)))
+    )
     assert off.refined.best.program == only.best.program
     assert off.refined.tuned is None and off.refined.chosen_on is None
     assert off.final.program == (
@@ -325,7 +328,9 @@ def test_one_refined_program_is_tuned_on_the_choice_starts_too():
     )
     assert off.evaluations < r.evaluations
     # and several are chosen between untuned
-    two = run_search(vae, replace(cfg, refine=replace(cfg.refine, tune_evals=0, starts=2)))
+    two = run_search(
+        vae, replace(cfg, refine=replace(cfg.refine, choice_tuning=TuneConfig(evals=0), programs=2))
+    )
     assert all(x.tuned is None and x.chosen_on is not None for x in two.refinements)
     on = [x.chosen_on.fitness for x in two.refinements]
     assert two.refined is two.refinements[int(np.argmax(on))]
@@ -333,7 +338,7 @@ def test_one_refined_program_is_tuned_on_the_choice_starts_too():
 
 def test_without_more_starts_the_fittest_end_on_its_own_starts_is_kept():
     vae = load_vae()
-    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, starts=2, choose_per_corner=0))
+    cfg = replace(SMALL_SEARCH, refine=replace(TINY, rounds=1, programs=2, choose_per_corner=0))
     r = run_search(vae, cfg)
     assert all(x.chosen_on is None and x.tuned is None for x in r.refinements)
     ends = [x.best.score.fitness for x in r.refinements]
@@ -348,7 +353,9 @@ def test_a_search_on_layouts_tunes_and_chooses_on_more_layout_episodes():
         SMALL_SEARCH,
         goals=LAYOUT.goals,
         fitness=FitnessConfig(per_corner=2, train_on="layouts"),
-        refine=replace(TINY, rounds=1, starts=2, per_corner=2, choose_per_corner=4, tune_top=1),
+        refine=replace(
+            TINY, rounds=1, programs=2, per_corner=2, choose_per_corner=4, choice_tuned=1
+        ),
     )
     r = run_search(load_vae(), cfg)
     assert all(x.chosen_on is not None for x in r.refinements)
@@ -484,7 +491,7 @@ def test_an_edit_its_coverage_calls_unchanged_runs_exactly_as_the_program(progra
             cleared += 1
             other_poses, other = run(edited, coverage=True)
             assert other_poses == poses and other.end == base.end, (to_line(edited), edit)
-            if edit[0] in ("if", "while"):  # a pruning's coverage is the program's, renumbered
+            if isinstance(edit, Unwrap):  # a pruning's coverage is the program's, renumbered
                 mine, theirs = carried(base.coverage, edit, program), other.coverage
                 assert (mine.blocks, mine.ifs, mine.whiles) == (
                     theirs.blocks,
@@ -506,11 +513,11 @@ def test_a_guard_is_cleared_where_its_condition_never_held_and_only_there():
     assert entries == 1 and cov.ifs[((), 1)] == [0, 1]  # the IF ran once, its test failed
     assert ((1, "then"),) not in cov.blocks and cov.blocks[((1, "orelse"),)][0] == 1
     far = Cond(Tok.NEAR_GOAL, 0.2, 0)  # the goal is ~0.99 away at the top of the body
-    assert unchanged(("guard", (), far), cov)
-    assert not unchanged(("guard", (), Cond(Tok.NEAR_GOAL, 0.2, 1)), cov)  # NOT held there
-    assert unchanged(("guard", ((1, "then"),), Cond(Tok.NEAR_GOAL, 2.0, 0)), cov)  # never run
-    assert unchanged(("if", ((), 1), "orelse"), cov)  # the THEN branch never ran
-    assert not unchanged(("if", ((), 1), "then"), cov)
+    assert unchanged(Guard((), far), cov)
+    assert not unchanged(Guard((), Cond(Tok.NEAR_GOAL, 0.2, 1)), cov)  # NOT held there
+    assert unchanged(Guard(((1, "then"),), Cond(Tok.NEAR_GOAL, 2.0, 0)), cov)  # never run
+    assert unchanged(Unwrap((), 1, "orelse"), cov)  # the THEN branch never ran
+    assert not unchanged(Unwrap((), 1, "then"), cov)
 
 
 def test_copied_episodes_score_as_if_run_and_are_not_run():
@@ -518,7 +525,7 @@ def test_copied_episodes_score_as_if_run_and_are_not_run():
     pairs = training_starts(LAYOUT, LAYOUT.goals[:2], fit)
     base = canonical(parse((EXAMPLES / "two_rules.prog").read_text()))
     made = insertion_edits(base, WIDE) + pruning_edits(base, WIDE) + deletion_edits(base, WIDE)
-    assert any(e[0] == "drop" for _, e in made)
+    assert any(isinstance(e, Drop) for _, e in made)
     cands = [p for p, _ in made]
     with FitnessPool(pairs, fit, workers=1) as fresh, FitnessPool(pairs, fit, workers=1) as pool:
         same = _same(pool, base, [e for _, e in made])

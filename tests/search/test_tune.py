@@ -130,17 +130,17 @@ def test_ctrl_c_is_130_and_writes_nothing(sketch, tmp_path, capsys, monkeypatch)
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tune, "run_tune", interrupted)
+    monkeypatch.setattr(tune, "tune_program", interrupted)
     assert _tune(sketch, tmp_path / "t.prog") == 130
     assert _one_line(capsys) == "leaps-mj tune: interrupted"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sketch.prog"]
 
 
 def test_the_headers_default_budget_is_the_tunings():
-    from leaps_mj.cli import _DEFAULT_TUNE_BUDGET
+    from leaps_mj.cli.search import TUNE_BUDGET
     from leaps_mj.search.tune import DEFAULT_BUDGET
 
-    assert _DEFAULT_TUNE_BUDGET == DEFAULT_BUDGET
+    assert TUNE_BUDGET == DEFAULT_BUDGET
 
 
 def test_goal_all_is_all_in_any_case(sketch, tmp_path):

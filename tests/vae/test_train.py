@@ -59,7 +59,7 @@ def test_resume_continues_exactly(data_dir, tmp_path) -> None:
     assert b["epoch"] == 2 and len(b["history"]) == 2
     for k, v in a["model_state"].items():
         assert torch.equal(b["model_state"][k], v), k
-    with pytest.raises(FileExistsError, match="--resume"):
+    with pytest.raises(FileExistsError, match="resume it"):
         _train(data_dir, tmp_path / "split", epochs=3)
 
 

@@ -1,7 +1,7 @@
 """Which test episodes of a generalisation case each program fails, and how far they overlap.
 
-.venv/bin/python scripts/shared_failures.py PROG [PROG ...] [--case extra] [--per-case N] [--seed S]
-    [--wall-gap G]
+.venv/bin/python scripts/research/shared_failures.py PROG [PROG ...] [--case extra]
+    [--per-case N] [--seed S] [--wall-gap G]
 
 Runs each program on the same test episodes as ``leaps-mj generalise`` (cyclic mode, MuJoCo) and
 prints its failures, the episodes every program fails, and the success of picking, episode by
@@ -23,13 +23,14 @@ import numpy as np
 
 # the commands' error boundary and argument checks: one line and exit 2 for bad input, 130 on
 # Ctrl-C, the traceback for a bug
-from leaps_mj.cli import _float_in, _int_in, _Parser, _read_program, _seed, boundary
-from leaps_mj.experiments.generalise import _Envs
+from leaps_mj.cli import boundary
+from leaps_mj.cli.args import Parser, float_in, int_in, read_program, seed_value
+from leaps_mj.experiments.generalise import EnvCache
 from leaps_mj.sim.cases import CASES, episodes
 from leaps_mj.sim.rollout import rollout
 
 
-def runs(program, eps: list, envs: _Envs) -> list:
+def runs(program, eps: list, envs: EnvCache) -> list:
     """The program's trajectory on each episode, as the suite runs it."""
     return [rollout(program, envs(e.arena), goal=e.goal, start=e.start, mode="cyclic") for e in eps]
 
@@ -67,15 +68,15 @@ def by_walls(trajectories: list, eps: list, gap: float) -> str:
 
 
 def main() -> int:
-    p = _Parser(prog="shared_failures.py", description=__doc__.splitlines()[0])
+    p = Parser(prog="shared_failures.py", description=__doc__.splitlines()[0])
     p.add_argument("programs", nargs="+")
     p.add_argument("--case", default="extra", choices=list(CASES))
-    p.add_argument("--per-case", type=_int_in(1), default=250)
-    p.add_argument("--seed", type=_seed, default=0)
-    p.add_argument("--wall-gap", type=_float_in(0.0, math.inf, lo_open=True), default=None)
+    p.add_argument("--per-case", type=int_in(1), default=250)
+    p.add_argument("--seed", type=seed_value, default=0)
+    p.add_argument("--wall-gap", type=float_in(0.0, math.inf, lo_open=True), default=None)
     args = p.parse_args()
-    programs = [_read_program(f) for f in args.programs]  # every file read before any run
-    eps, envs = episodes(args.case, args.per_case, args.seed), _Envs()
+    programs = [read_program(f) for f in args.programs]  # every file read before any run
+    eps, envs = episodes(args.case, args.per_case, args.seed), EnvCache()
     n, failed = len(eps), []
     for f, prog in zip(args.programs, programs, strict=True):
         trajectories = runs(prog, eps, envs)

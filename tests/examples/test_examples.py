@@ -9,7 +9,7 @@ from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.sim.variants import load_variant
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 PROGRAMS = sorted(EXAMPLES.glob("*.prog"))
 ARENAS = sorted((EXAMPLES / "arenas").iterdir())
 

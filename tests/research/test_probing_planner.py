@@ -1,4 +1,4 @@
-"""scripts/probing_planner.py: a planner that reads only what a program can tell apart."""
+"""scripts/research/probing_planner.py: a planner that reads only what a program can tell apart."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts" / "research"))
 
 import probing_planner as pp  # noqa: E402
 
-from leaps_mj.experiments.generalise import _Envs  # noqa: E402
+from leaps_mj.experiments.generalise import EnvCache  # noqa: E402
 from leaps_mj.sim.cases import episodes  # noqa: E402
 
 
@@ -49,7 +49,7 @@ def planner(env) -> pp.Planner:
 
 
 def test_what_no_threshold_tells_apart_changes_nothing():
-    envs = _Envs()
+    envs = EnvCache()
     for e in episodes("extra", 3, 0):
         env = envs(e.arena)
         runs = []
@@ -61,7 +61,7 @@ def test_what_no_threshold_tells_apart_changes_nothing():
 
 
 def test_a_move_stays_inside_what_the_reading_vouches_for():
-    env = _Envs()(episodes("extra", 1, 0)[0].arena)
+    env = EnvCache()(episodes("extra", 1, 0)[0].arena)
     p = planner(env)
     # far from the goal, facing it; the obstacle 0.15 away, the walls beyond their range
     move, _ = p.act((0.45, 0.30, 0.15, 0.25))
@@ -72,7 +72,7 @@ def test_a_move_stays_inside_what_the_reading_vouches_for():
 
 
 def test_the_goal_is_where_every_reading_allows():
-    env = _Envs()(episodes("extra", 1, 0)[0].arena)
+    env = EnvCache()(episodes("extra", 1, 0)[0].arena)
     p = planner(env)
     p.observe(0.30, 0.50, 0.30, 0.25)  # the goal 0.30 away, 0.50 rad to one side
     i, j = np.nonzero(p.goal_ok)
@@ -87,7 +87,7 @@ def test_the_goal_is_where_every_reading_allows():
 
 def run_script(*args):
     return subprocess.run(
-        [sys.executable, "scripts/probing_planner.py", *args],
+        [sys.executable, "scripts/research/probing_planner.py", *args],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -24,7 +24,7 @@ from leaps_mj.vae.checkpoint import shipped_weights_path
 
 from .dsl.strategies import programs
 
-SEEK = Path(__file__).resolve().parents[1] / "examples" / "seek_goal.prog"
+SEEK = Path(__file__).resolve().parents[2] / "examples" / "seek_goal.prog"
 
 
 def fuzz(max_examples: int):
@@ -169,7 +169,7 @@ SEARCH_OPTIONS = {
     "--population": ["2", "8", "1"],
     "--sigma": ["0.5", "0", "1e-3"],
     "--restarts": ["0", "2"],
-    "--polish-evals": ["0", "10"],
+    "--tune-first": ["0", "10"],
     "--train-per-corner": ["1", "4"],
     "--heldout-per-corner": ["0", "5"],
     "--workers": ["1", "0"],

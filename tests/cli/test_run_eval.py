@@ -41,7 +41,21 @@ def test_explain_lines_for_a_fixed_start(seek, capsys):
         "FACING_GOAL 0.500: angle 0.285 < 0.500  | reward +"
     )
     assert "(potential +" in lines[3]
-    assert lines[-8] == "program (once mode):"
+    assert lines[-8] == "program (cyclic mode):"  # the default, as every found program is
+
+
+def test_run_and_eval_default_to_cyclic_mode_and_once_is_the_references(seek, capsys):
+    start = ["--start", "0.1,0.1,0", "--goal", "0,1"]  # further than one WHILE entry reaches
+    assert main(["run", str(seek), *start, "--json"]) == 0
+    cyclic = json.loads(capsys.readouterr().out)
+    assert main(["run", str(seek), *start, "--json", "--mode", "once"]) == 0
+    once = json.loads(capsys.readouterr().out)
+    assert (cyclic["mode"], once["mode"]) == ("cyclic", "once")
+    # run once, the program ends after its WHILE's 10 iterations; cyclic, it enters it again
+    assert once["episodes"][0]["end"] == "program_end" and once["episodes"][0]["steps"] == 10
+    assert cyclic["episodes"][0]["steps"] > 10
+    assert main(["eval", str(seek), "--per-corner", "2", "--json", "--mode", "once"]) == 0
+    assert json.loads(capsys.readouterr().out)["mode"] == "once"
 
 
 def test_json_document_contract(seek, capsys):
@@ -112,7 +126,7 @@ def test_run_rejects_bad_program_and_bad_start(tmp_path, seek, capsys):
 def test_eval_json_has_corners_and_overall(seek, capsys):
     assert main(["eval", str(seek), "--per-corner", "3", "--seed", "2", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["schema_version"] == 1 and doc["mode"] == "once"
+    assert doc["schema_version"] == 1 and doc["mode"] == "cyclic"
     assert [c["goal"] for c in doc["corners"]] == [[0, 0], [0, 1], [1, 0], [1, 1]]
     for c in doc["corners"] + [doc["overall"]]:
         for key in ("success_rate", "mean_return", "mean_return_fraction", "path_ratio"):

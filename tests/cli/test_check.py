@@ -8,7 +8,7 @@ from pathlib import Path
 
 from leaps_mj.cli import main
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "spec_example.prog"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "spec_example.prog"
 
 
 def test_check_prints_the_canonical_form(capsys):

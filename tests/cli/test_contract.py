@@ -14,10 +14,12 @@ from pathlib import Path
 import pytest
 
 from leaps_mj import cli
+from leaps_mj.cli import args as cli_args
+from leaps_mj.cli import contract as cli_boundary
 from leaps_mj.cli import main
 from leaps_mj.vae.checkpoint import shipped_weights_path
 
-SEEK = Path(__file__).resolve().parents[1] / "examples" / "seek_goal.prog"
+SEEK = Path(__file__).resolve().parents[2] / "examples" / "seek_goal.prog"
 
 
 def one_line_error(capsys) -> str:
@@ -59,7 +61,7 @@ def test_an_internal_error_is_not_swallowed(monkeypatch):
         raise RuntimeError("a bug")
 
     name, add, _ = cli.COMMANDS["check"]
-    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, broken))
+    monkeypatch.setitem(cli.COMMANDS, "check", cli.Command(name, add, broken))
     with pytest.raises(RuntimeError, match="a bug"):
         main(["check", str(SEEK)])
 
@@ -106,7 +108,7 @@ def test_ctrl_c_that_a_native_call_turns_into_its_own_error_is_still_130(
         raise AssertionError("no interrupt came")
 
     name, add, _ = cli.COMMANDS["check"]
-    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, binding_call))
+    monkeypatch.setitem(cli.COMMANDS, "check", cli.Command(name, add, binding_call))
     assert main(["check", str(SEEK)]) == 130
     assert one_line_error(capsys) == "leaps-mj check: interrupted"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
@@ -114,7 +116,7 @@ def test_ctrl_c_that_a_native_call_turns_into_its_own_error_is_still_130(
     def bug(args):  # the same error with no Ctrl-C is a bug, traceback and all
         raise TypeError("incompatible function arguments")
 
-    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, bug))
+    monkeypatch.setitem(cli.COMMANDS, "check", cli.Command(name, add, bug))
     with pytest.raises(TypeError):
         main(["check", str(SEEK)])
 
@@ -130,7 +132,7 @@ def test_a_progress_bar_left_open_does_not_swallow_the_line(capsys, monkeypatch)
         raise KeyboardInterrupt
 
     name, add, _ = cli.COMMANDS["check"]
-    monkeypatch.setitem(cli.COMMANDS, "check", (name, add, busy))
+    monkeypatch.setitem(cli.COMMANDS, "check", cli.Command(name, add, busy))
     assert main(["check", str(SEEK)]) == 130
     err = capsys.readouterr().err
     assert "3/10" in err
@@ -168,10 +170,10 @@ def test_a_program_is_read_from_a_file_or_a_pipe_up_to_its_cap(tmp_path, capsys,
     assert capsys.readouterr().out == "MOVE 0.200\n"
     assert main(["check", str(tmp_path)]) == 2
     assert one_line_error(capsys) == f"{tmp_path}: a directory, not a program file"
-    monkeypatch.setattr(cli, "MAX_PROGRAM_BYTES", 1000)
+    monkeypatch.setattr(cli_args, "MAX_PROGRAM_BYTES", 1000)
     assert main(["check", "/dev/zero"]) == 2
     assert one_line_error(capsys) == "/dev/zero: larger than 1000 bytes: not a program file"
-    monkeypatch.setattr(cli, "MAX_PROGRAM_BYTES", 10)
+    monkeypatch.setattr(cli_args, "MAX_PROGRAM_BYTES", 10)
     assert main(["check", str(SEEK)]) == 2
     assert one_line_error(capsys) == f"{SEEK}: larger than 10 bytes: not a program file"
 
@@ -200,7 +202,7 @@ def test_a_second_ctrl_c_while_the_line_is_printed_changes_nothing(
     pressed together) is no traceback, and the status is the command's."""
     import signal
 
-    real = cli._one_line
+    real = cli_boundary.one_line
 
     def one_line_meanwhile_interrupted(message, *args):
         os.kill(os.getpid(), signal.SIGINT)
@@ -208,7 +210,7 @@ def test_a_second_ctrl_c_while_the_line_is_printed_changes_nothing(
             pass
         return real(message, *args)
 
-    monkeypatch.setattr(cli, "_one_line", one_line_meanwhile_interrupted)
+    monkeypatch.setattr(cli_boundary, "one_line", one_line_meanwhile_interrupted)
     try:
         status = main(["check", "missing.prog"])
     except KeyboardInterrupt:  # raised, it ends the whole test session: fail this test alone
@@ -769,7 +771,7 @@ def test_a_dataset_directory_follows_the_umask(tmp_path):
 def test_scripts_refuse_bad_options_in_one_line(tmp_path, capsys, monkeypatch, script, args, says):
     import runpy
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / script
+    path = Path(__file__).resolve().parents[2] / "scripts" / script
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", [str(path), *args])
     with pytest.raises(SystemExit) as done:

@@ -1,6 +1,6 @@
 """What probing with memory wins: a planner that reads only what a program reads.
 
-.venv/bin/python scripts/probing_planner.py [--case extra] [--per-case N] [--seed S]
+.venv/bin/python scripts/research/probing_planner.py [--case extra] [--per-case N] [--seed S]
 
 Every program found or written for the language stops near 92% on ``extra``, and a reading of
 the free way ahead (``scripts/ahead_reading.py``) takes it to 98.7-100%. This script asks the
@@ -49,9 +49,10 @@ from shared_failures import by_a_wall  # a script beside this one
 
 # the commands' error boundary and argument checks: one line and exit 2 for bad input, 130 on
 # Ctrl-C, the traceback for a bug
-from leaps_mj.cli import _int_in, _Parser, _seed, boundary
+from leaps_mj.cli import boundary
+from leaps_mj.cli.args import Parser, int_in, seed_value
 from leaps_mj.dsl.tokens import PARAM_RANGES, Tok
-from leaps_mj.experiments.generalise import _Envs
+from leaps_mj.experiments.generalise import EnvCache
 from leaps_mj.sim.cases import CASES, episodes
 from leaps_mj.sim.env import MOVE_MAX, TURN_MAX
 
@@ -311,13 +312,13 @@ def episode(planner: Planner, env, e) -> tuple[bool, bool, int]:
 
 
 def main() -> int:
-    p = _Parser(prog="probing_planner.py", description=__doc__.splitlines()[0])
+    p = Parser(prog="probing_planner.py", description=__doc__.splitlines()[0])
     p.add_argument("--case", default="extra", choices=list(CASES))
-    p.add_argument("--per-case", type=_int_in(1, 100_000), default=250, metavar="N")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--per-case", type=int_in(1, 100_000), default=250, metavar="N")
+    p.add_argument("--seed", type=seed_value, default=0)
     args = p.parse_args()
     eps = episodes(args.case, args.per_case, args.seed)
-    envs = _Envs()
+    envs = EnvCache()
     outcomes = []
     for k, e in enumerate(eps, 1):
         env = envs(e.arena)

@@ -15,7 +15,7 @@ TINY = [
     "2",
     "--population",
     "8",
-    "--polish-evals",
+    "--tune-first",
     "48",
     "--train-per-corner",
     "4",
@@ -38,7 +38,7 @@ def test_search_writes_its_outputs_and_the_heldout_figure_is_evals(tmp_path, cap
     out = tmp_path / "s"
     for name in ("best.prog", "cem.png", "best.mp4", "best.rrd"):
         assert (out / name).stat().st_size > 0
-    assert doc["schema_version"] == 1 and doc["mode"] == "cyclic" and doc["init"] == "prior"
+    assert doc["schema_version"] == 2 and doc["mode"] == "cyclic" and doc["init"] == "prior"
     assert doc["goals"] == [[1.0, 1.0]] and len(doc["training_starts"]) == 4
     assert len(doc["iterations"]) == 2 and doc["evaluations"] > 0
     assert doc["best"]["length"]["tokens"] > 0
@@ -250,7 +250,7 @@ def test_search_refuses_an_output_it_cannot_write_before_any_work(tmp_path, caps
 
 
 def _tiny_refinement(monkeypatch):
-    """The CLI sets rounds, chains, starts and tuning; the grid and the race are test_refine's."""
+    """The CLI sets rounds, chains, programs and tuning; the grid and the race are test_refine's."""
     from dataclasses import replace
 
     import leaps_mj.search.search as search_mod
@@ -260,8 +260,9 @@ def _tiny_refinement(monkeypatch):
 
     def tiny(vae, cfg, *args, **kwargs):
         r = cfg.refine
+        tuning = replace(TINY.choice_tuning, evals=r.choice_tuning.evals)
         small = replace(
-            TINY, rounds=r.rounds, chains=r.chains, starts=r.starts, tune_evals=r.tune_evals
+            TINY, rounds=r.rounds, chains=r.chains, programs=r.programs, choice_tuning=tuning
         )
         return real(vae, replace(cfg, refine=small), *args, **kwargs)
 
@@ -280,7 +281,7 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
         "1",
         "--chains",
         "3",
-        "--starts",
+        "--programs",
         "2",
         "--tune",
         "64",
@@ -293,11 +294,11 @@ def test_search_refine_prints_and_records_the_stage(tmp_path, capsys, monkeypatc
     assert "# refine start 1, round 1 (chain 1):" in err
     assert "# refine start 2, round 1 (chain 1):" in err
     header = (tmp_path / "s" / "best.prog").read_text().splitlines()[0]
-    assert "--refine 1 --chains 3 --starts 2 --tune 64 " in header
-    assert doc["config"]["refine"]["tune_evals"] == 64
+    assert "--refine 1 --chains 3 --programs 2 --tune 64 " in header
+    assert doc["config"]["refine"]["choice_tuning"]["evals"] == 64
     assert "(the fittest there tuned there)" in out
     assert doc["config"]["refine"]["rounds"] == 1 and doc["config"]["refine"]["chains"] == 3
-    assert [x["origin"] for x in doc["refine_starts"]] == [0, 1]
+    assert [x["origin"] for x in doc["refined_programs"]] == [0, 1]
     # one round: each chain's record is the shared first round
     assert {x["round"] for x in doc["refine"]["rounds"]} == {0}
     assert 1 <= len(doc["refine"]["rounds"]) <= 3
@@ -328,23 +329,23 @@ def test_search_from_a_program_refines_it_without_cem_or_the_vae(tmp_path, capsy
     assert "# refine start 1, round 1 (chain 1): " in err and "\r" not in err
     assert doc["method"] == "program" and doc["init"] == "the given program"
     assert doc["sources"] == {"vae": None, "meta_controller": None, "program": start}
-    assert doc["iterations"] == [] and doc["config"]["refine"]["starts"] == 1
+    assert doc["iterations"] == [] and doc["config"]["refine"]["programs"] == 1
     assert doc["episode_budget"] is None and not (out / "cem.png").exists()
     assert "refined 1 program (the given program)" in printed
     from leaps_mj.dsl.parser import parse
     from leaps_mj.dsl.printer import to_line, to_text
 
     given = to_text(parse(Path(start).read_text()))
-    assert doc["cem_best"]["text"] == given and doc["config"]["start"] == given
+    assert doc["cem_best"]["text"] == given and doc["config"]["from_program"] == given
     refine = doc["refine"]
     assert refine["start"]["line"] == to_line(parse(given))  # the rounds began from it
-    assert doc["refine_starts"][0]["tuned"] is not None  # and the choice's tuning ran
+    assert doc["refined_programs"][0]["tuned"] is not None  # and the choice's tuning ran
     assert refine["best"]["fitness"]["fitness"] >= refine["start"]["fitness"]["fitness"]
     assert doc["best"]["text"] != given  # changed: the start's own held-out figure stays beside
-    assert doc["heldout_before_polish"] != doc["heldout"]
+    assert doc["heldout_cem_best"] != doc["heldout"]
     header = (out / "best.prog").read_text().splitlines()[0]
     assert header.startswith(f"# found by: leaps-mj search --from {shlex.quote(start)} ")
-    assert "--starts 1 --tune 64 " in header
+    assert "--programs 1 --tune 64 " in header
     command = shlex.split(header.removeprefix("# found by: leaps-mj ").rsplit(" (", 1)[0])
     again = tmp_path / "again"
     rest = ["--heldout-per-corner", "8", "--no-video", "--no-progress"]
@@ -364,7 +365,7 @@ def test_search_from_a_program_refines_it_without_cem_or_the_vae(tmp_path, capsy
         (["--sigma", "0.5"], "--sigma goes with CEM"),
         (["--restarts", "0"], "--restarts goes with CEM"),
         (["--no-while"], "--no-while goes with CEM"),
-        (["--starts", "2"], "--starts 2: --from refines the one program it names"),
+        (["--programs", "2"], "--programs 2: --from refines the one program it names"),
     ],
 )
 def test_search_from_refuses_cems_options_with_one_line(tmp_path, capsys, extra, message):
@@ -405,19 +406,19 @@ def test_kinematic_physics_finds_mujocos_program_and_is_checked_on_mujoco(tmp_pa
 
 
 def test_the_parsers_refinement_defaults_are_the_configs():
-    from leaps_mj.cli import REFINE_CHAINS, REFINE_ROUNDS, REFINE_STARTS, REFINE_TUNE
+    from leaps_mj.cli.search import REFINE_CHAINS, REFINE_PROGRAMS, REFINE_ROUNDS, REFINE_TUNE
     from leaps_mj.search.refine import RefineConfig
 
-    r = RefineConfig
-    assert (r.rounds, r.chains, r.starts, r.tune_evals) == (
+    r = RefineConfig()
+    assert (r.rounds, r.chains, r.programs, r.choice_tuning.evals) == (
         REFINE_ROUNDS,
         REFINE_CHAINS,
-        REFINE_STARTS,
+        REFINE_PROGRAMS,
         REFINE_TUNE,
     )
 
 
-def test_tune_0_turns_the_tuning_off_and_chooses_as_before_it(tmp_path, monkeypatch):
+def test_tune_0_turns_the_tuning_off_and_chooses_by_the_search_fitness(tmp_path, monkeypatch):
     import leaps_mj.search.search as search_mod
     from leaps_mj.search.fitness import FitnessConfig
     from leaps_mj.search.refine import RefineConfig
@@ -434,8 +435,10 @@ def test_tune_0_turns_the_tuning_off_and_chooses_as_before_it(tmp_path, monkeypa
         assert main(["search", "--goal", "1,1", "--out", str(out), "--no-progress", *extra]) == 130
     default, off, small = seen
     assert default == RefineConfig()
-    assert off.tune_evals == 0 and off.choose_success_bonus == FitnessConfig().success_bonus
-    assert small.tune_evals == 5000 and small.choose_success_bonus == default.choose_success_bonus
+    assert off.choice_tuning.evals == 0
+    assert off.choose_success_bonus == FitnessConfig().success_bonus
+    assert small.choice_tuning.evals == 5000
+    assert small.choose_success_bonus == default.choose_success_bonus
 
 
 def test_a_start_program_goes_with_method_program_and_only_with_it():
@@ -443,13 +446,42 @@ def test_a_start_program_goes_with_method_program_and_only_with_it():
     from leaps_mj.search.refine import RefineConfig
     from leaps_mj.search.search import SearchConfig
 
-    one = RefineConfig(starts=1)
-    SearchConfig(goals=((1.0, 1.0),), method="program", start="MOVE 0.1", refine=one)
+    one = RefineConfig(programs=1)
+    prog = "MOVE 0.1"
+    SearchConfig(goals=((1.0, 1.0),), method="program", from_program=prog, refine=one)
     for bad in (
         {"method": "program", "refine": one},  # no program
-        {"method": "cem", "start": "MOVE 0.1"},  # a program CEM would ignore
-        {"method": "program", "start": "MOVE 0.1"},  # six starts of one program
-        {"method": "program", "start": "MOVE 0.1", "refine": one, "cem": CEMConfig(no_while=True)},
+        {"method": "cem", "from_program": prog},  # a program CEM would ignore
+        {"method": "program", "from_program": prog},  # six programs refined from one
+        {"method": "program", "from_program": prog, "refine": one, "cem": CEMConfig(no_while=True)},
     ):
         with pytest.raises(ValueError):
             SearchConfig(goals=((1.0, 1.0),), **bad)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["search", "--goal", "1,1", "--starts", "2"],
+            "leaps-mj search: --starts is now --programs",
+        ),
+        (["search", "--goal", "1,1", "--starts=2"], "leaps-mj search: --starts is now --programs"),
+        (
+            ["search", "--goal", "1,1", "--polish-evals", "10"],
+            "leaps-mj search: --polish-evals is now --tune-first",
+        ),
+        (
+            ["baseline", "random", "--goal", "1,1", "--polish-evals", "0"],
+            "leaps-mj baseline: --polish-evals is now --tune-first",
+        ),
+    ],
+)
+def test_an_option_under_its_old_name_is_refused_naming_the_new_one(
+    tmp_path, capsys, argv, message
+):
+    out = tmp_path / "x"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [message]
+    assert not out.exists()

@@ -28,7 +28,8 @@ from leaps_mj.viz import plots
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """Sizes of the demo's searches (smaller than the search's defaults, to fit ~5 minutes)."""
+    """Sizes of the demo's searches: smaller CEM budgets than the search's, to fit a few minutes
+    on a laptop CPU."""
 
     seed: int = 0
     """Seeds every search (training starts, CEM) and, plus 1e6, the held-out starts."""
@@ -40,10 +41,9 @@ class DemoConfig:
     """Unseen starts per corner each found program is judged on."""
     cem: CEMConfig = field(default_factory=CEMConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
-    """The search's refinement. The demo's CEM budgets are a quarter of the search's, but what
-    the refinement is handed decides more than CEM's budget (the further programs it refines
-    come from CEM's first iteration, which the budget does not change). Five refined searches
-    take ~4 minutes on 2 cores; ``RefineConfig(rounds=0)``: CEM alone, ~30 s."""
+    """The search's refinement: what it is handed decides more than CEM's budget, and the
+    programs it refines beside CEM's best come from CEM's first iteration, which a smaller budget
+    leaves as it is. ``RefineConfig(rounds=0)``: CEM alone."""
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     workers: int = 0
     """Processes per search (0: one per core)."""
@@ -210,9 +210,8 @@ class QuickTrainConfig:
     warmup_steps: int = 200
     """Learning-rate warm-up: its ~350 steps in all leave no room for the full-size 2,000."""
     threads: int = 1
-    """torch threads for the VAE. Measured: one epoch took 3.4 s with 1 thread and 126 s with 2
-    while another process held one of the two cores (OpenMP threads spin-waiting on each
-    other); 1 is safe everywhere."""
+    """torch threads for the VAE: one is safe everywhere, as OpenMP threads spin-wait on each
+    other while another process holds a core."""
 
 
 def train_quick(out: Path, cfg: QuickTrainConfig, progress: bool = True):

@@ -30,14 +30,12 @@ class CEMConfig:
     elite_frac: float = 0.125
     """Share of the population whose mean becomes the next mean."""
     sigma: float = 1.0
-    """Standard deviation of the Gaussian around the mean, fixed (adapting it from the elites
-    collapsed early on this latent space). Held-out success of single-corner searches, two
-    seeds each: 0.5 -> 78.0/83.2%, 0.7 -> 86.4/75.6%, 1.0 -> 86.4/85.2%."""
+    """Standard deviation of the Gaussian around the mean, fixed: adapting it from the elites
+    collapsed early on this latent space."""
     iterations: int = 40
     """Iterations in all, restarts included."""
     no_while: bool = False
-    """Decode without WHILE: candidates are IF/ELSE control laws (cyclic mode reruns them).
-    All corners, seeds 0/1: 84.2/78.7% held-out without WHILE, 80.2/83.7% with it: no gain."""
+    """Decode without WHILE: candidates are IF/ELSE control laws, which cyclic mode reruns."""
     evaluations: int | None = None
     """Also stop once this many program episodes have run (None: the iterations decide); how
     methods are compared at equal budget."""

@@ -10,13 +10,16 @@ from typing import Protocol
 import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
-from leaps_mj.dsl.interpreter import COVERAGE_KINDS, Coverage, EndReason, InterpreterConfig
+from leaps_mj.dsl.interpreter import (
+    COVERAGE_KINDS,
+    BlockPath,
+    Coverage,
+    EndReason,
+    InterpreterConfig,
+)
 from leaps_mj.dsl.printer import canonical, to_line
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.mutate import blocks, set_block
-
-BlockPath = tuple
-"""Where a block is in a program (``leaps_mj.search.mutate.blocks``): () is the body."""
 
 
 @dataclass(frozen=True)

@@ -22,26 +22,24 @@ class FitnessConfig:
     per_corner: int = 64
     """Training starts per goal corner searched."""
     blocked_share: float = 0.5
-    """Share of each corner's training starts whose straight path the obstacle blocks. The
-    arena's own draw has ~27% of them, and a random sample of a few starts often has none, so
-    the search would never be paid for the detour."""
+    """Share of each corner's training starts whose straight path the obstacle blocks: a few
+    random starts often hold none, and the search would never be paid for the detour."""
     success_bonus: float = 20.0
     """Fitness = mean return + success_bonus x success rate: the return barely separates a near
     miss from a success (the goal bonus is earned only on arrival)."""
     token_penalty: float = 0.05
-    """Fitness lost per token of the program: a length prior (shorter at equal success is
-    better). Single-corner CEM, two seeds, held-out success: 0 -> 82.1-86.4% with 64-token
-    programs; 0.05 -> 84.6/85.6% (64 tokens); 0.15 -> 86.8/78.0% (2 and 10 tokens)."""
+    """Fitness lost per token of the program: a length prior, so that of two programs that do
+    equally well the shorter wins."""
     mode: str = "cyclic"
     """``once`` (the reference) or ``cyclic`` program semantics."""
     seed: int = 0
     """Seeds the training starts."""
     physics: str = "kinematic"
     """``kinematic``: candidates run by the arena's substep rules in closed form
-    (:mod:`leaps_mj.sim.kinematic`; episodes agree with MuJoCo's to ~1e-6 in return), compiled
-    (:mod:`leaps_mj.sim.compiled`, ~300x faster than MuJoCo on bench_env's episodes; episodes
-    whose coverage a refinement asks for run in Python); ``mujoco``: by MuJoCo itself. The best
-    program is scored by MuJoCo either way."""
+    (:mod:`leaps_mj.sim.kinematic`), compiled (:mod:`leaps_mj.sim.compiled`; episodes whose
+    coverage a refinement asks for run in Python); ``mujoco``: by MuJoCo itself. The closed form
+    is a model of MuJoCo's result, hundreds of times cheaper; the best program is scored by
+    MuJoCo either way."""
     train_on: str = "corners"
     """Where training episodes come from: ``corners`` (the arena's goal corners), ``layouts``
     (every generalisation case in turn: goals anywhere, moved, extra and resized arenas,

@@ -21,7 +21,7 @@ TRAINED_FILES = ("policy.zip", "training_curve.png")
 
 @dataclass(frozen=True)
 class NeuralConfig:
-    """PPO MlpPolicy on ``leaps_mj/Arena-v0`` with vector observations (NOTES: ~3,400 steps/s)."""
+    """PPO MlpPolicy on ``leaps_mj/Arena-v0`` with vector observations."""
 
     env_steps: int = 300_000
     """Primitives to train on (the budget the pipeline is compared at)."""

@@ -31,7 +31,7 @@ class PPOConfig:
     seed: int = 0
     """Seeds the policy, the envs and their episodes."""
     n_envs: int = 8
-    """DummyVecEnv copies (on 2 cores SubprocVecEnv measured ~2x slower)."""
+    """DummyVecEnv copies, in one process: their latents are decoded in one batch."""
     n_steps: int = 64
     """Decisions per env per rollout: a rollout is n_envs x n_steps episodes."""
     batch_size: int = 128

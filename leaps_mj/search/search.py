@@ -286,8 +286,7 @@ def choice_config(cfg: SearchConfig) -> FitnessConfig | None:
     """The fitness the refined programs are tuned and chosen with, on
     ``cfg.refine.choose_per_corner`` training starts a corner (the same streams drawn further),
     success counted first (``choose_success_bonus``); None when they are chosen on their own
-    starts: the refinement is off, or the choice's starts are no more than the stage's. (On
-    layouts, its 4,096 episodes take ~15 s to draw and ~10 s to build in each worker.)"""
+    starts: the refinement is off, or the choice's starts are no more than the stage's."""
     r = cfg.refine
     if r.rounds == 0 or r.choose_per_corner <= r.per_corner:
         return None

@@ -45,8 +45,7 @@ class VAEConfig:
     """Position-addressed paths between z and the sequence (0: none): the encoder also reads a
     slot_dim projection of its outputs at every position, flattened, and the decoder also reads,
     at step t, slot t of a linear map of z. They let position t find its token in z directly
-    instead of through the recurrence alone. Measured on 15k programs, 5 epochs: 96% whole-program
-    validation accuracy with slots, 6% without."""
+    instead of through the recurrence alone."""
     vocab_size: int = VOCAB_SIZE
     """Number of token ids (leaps_mj.dsl.tokens.VOCAB_SIZE when the model was made)."""
 

@@ -41,10 +41,8 @@ class TrainConfig:
     lr_final: float = 2e-5
     """Learning rate at the end of the last epoch."""
     warmup_steps: int = 2000
-    """Steps of linear learning-rate warm-up (~3 epochs of the 45,000-program training split).
-    With 200, one of the first two VAEs of the validation sweep stalled (token loss 0.02,
-    whole-program accuracy 82.0%, and 81.4% with 16 epochs); with 2000 the same seed reached
-    99.97% / 99.3%, and so did the seed that had worked (99.97% / 99.3%, from 99.1%)."""
+    """Steps of linear learning-rate warm-up (~3 epochs of the 45,000-program training split):
+    with a short one, some seeds stall for good."""
     beta: float = 2e-4
     """Weight of the KL term (KL summed over latent dims, the other terms are per-token means)."""
     kl_warmup_epochs: int = 2

@@ -223,7 +223,7 @@ def test_a_damaged_line_before_the_last_is_named_not_cut(sweep, tmp_path, capsys
 
 
 def test_a_vae_below_the_floor_is_retrained_from_fresh_seeds_and_the_best_kept(tmp_path):
-    from leaps_mj.experiments.validate import run_unit
+    from leaps_mj.experiments.units import run_unit
 
     quick = PRESETS["quick"]
     units = {u.id: u for u in plan(PRESETS["quick"])}

@@ -184,8 +184,10 @@ def test_lenient_parser_never_fails_on_token_soup(soup):
     ids = [t for t, _ in soup]
     params = [p for _, p in soup]
     r = parse_lenient(ids, params)
-    # Whatever comes out is a valid program: the strict parser accepts its printed form.
-    assert parse(to_text(r.program)) is not None
+    # Whatever comes out is a valid program: the strict parser reads its printed form back to
+    # the same text.
+    text = to_text(r.program)
+    assert to_text(parse(text)) == text
     assert 0 <= r.dropped <= len(ids)
 
 

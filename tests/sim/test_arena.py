@@ -98,5 +98,7 @@ def test_variants_are_built_in_code():
     lay = arena.layout
     assert lay.obstacles == (Box(0.5, 0.4, 0.15, 0.05), Box(0.2, 0.8, 0.05, 0.05))
     assert lay.goals == ((0.5, 0.9), (0.1, 0.5))
-    assert arena.model.geom("obstacle_1").id >= 0
+    extra = arena.model.geom("obstacle_1")  # named, as every element is
+    assert extra.pos[:2] == pytest.approx([0.2, 0.8])
+    assert extra.size[:2] == pytest.approx([0.05, 0.05])
     assert load_arena().layout.obstacles == (Box(0.5, 0.5, 0.1, 0.1),)  # base untouched

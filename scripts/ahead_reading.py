@@ -5,13 +5,13 @@
     --per-case 250 --seed 0 --no-baseline
 
 The DSL's readings say how far the nearest obstacle is, never where: on ``extra`` every program
-found or written for the language so far stops near 92% (docs/generalisation.md). This script asks
-what one more reading would change. For as long as it runs, ``NEAR_BORDER p`` holds when the disc's
-free travel ahead is under ``p``: how far its centre can go along its heading before the disc
-touches an obstacle or a wall (10 when nothing is within 10). The threshold keeps NEAR_BORDER's
-range, [0.08, 0.25]. Every world a command may use reads it: MuJoCo's env (``run``, ``eval``,
-``generalise``), the closed-form world and the compiled episodes the search and ``tune`` score
-candidates with.
+found or written for the language so far stops near 92% (docs/experiments/generalisation.md). This
+script asks what one more reading would change. For as long as it runs, ``NEAR_BORDER p`` holds
+when the disc's free travel ahead is under ``p``: how far its centre can go along its heading
+before the disc touches an obstacle or a wall (10 when nothing is within 10). The threshold keeps
+NEAR_BORDER's range, [0.08, 0.25]. Every world a command may use reads it: MuJoCo's env (``run``,
+``eval``, ``generalise``), the closed-form world and the compiled episodes the search and ``tune``
+score candidates with.
 
 A measurement tool, not part of the language: a program written for this reading means something
 else to ``leaps-mj`` itself, which is why those programs live in ``examples/what_if/``. The

@@ -9,7 +9,8 @@ baselines `cem-prior`, `random`, `hill-climb` at CEM's program-episode budget, t
 PPO policy on primitives (the shipped one, or --train-neural to train one here), and the
 meta-controller alone (its own program for each held-out start, no search). A method whose
 result.json is there already is not run again, so an interrupted comparison resumes. Prints the
-table and writes OUT/compare.md and OUT/compare.json.
+table and writes OUT/compare.md and OUT/compare.json (its rows, and the command; the README's
+results table is rendered from docs/results/compare_all.json, a copy of one).
 """
 
 from __future__ import annotations
@@ -90,6 +91,7 @@ def _row(name: str, doc: dict, mc_primitives: int | None) -> dict:
         "clear": h["overall"]["clear_success"],
         "blocked": h["overall"]["blocked_success"],
         "return": h["overall"]["mean_return"],
+        "path_ratio": h["overall"].get("median_path_ratio"),
         "statements": best["length"]["statements"] if best else None,
         "tokens": best["length"]["tokens"] if best else None,
         "evaluations": doc.get("evaluations"),
@@ -179,7 +181,15 @@ def main() -> int:
     lines = table(rows)
     print("\n".join(lines))
     write_text(out / "compare.md", "\n".join(lines) + "\n")
-    write_text(out / "compare.json", json.dumps(rows, indent=1))
+    doc = {
+        "schema_version": 1,
+        "command": " ".join(["scripts/compare.py", *sys.argv[1:]]),
+        "goal": args.goal,
+        "seed": args.seed,
+        "heldout_per_corner": args.heldout_per_corner,
+        "rows": rows,
+    }
+    write_text(out / "compare.json", json.dumps(doc, indent=1) + "\n")
     return 0
 
 

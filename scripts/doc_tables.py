@@ -60,7 +60,7 @@ def _table(head: list[str], rows: list[list[str]], align: str | None = None) -> 
 def compare_table(docs: list[dict]) -> list[str]:
     """``scripts/compare.py``'s compare.json: every method, held out."""
     (doc,) = docs
-    head = ["method", "success", "clear", "blocked", "path / shortest", "statements"]
+    head = ["method", "success", "clear", "blocked", "median path / shortest", "statements"]
     head += ["program episodes", "wall s"]
     rows = [
         [
@@ -227,7 +227,7 @@ def bench_refine_table(docs: list[dict]) -> list[str]:
     (doc,) = docs
     rows = [
         [
-            r["name"],
+            r["setting"],
             f"{r['episodes']:,} ({r['episodes_ratio']:.2f}x)",
             f"{r['seconds_ratio']:.2f}x",
             f"{r['fitness']:.2f}",
@@ -329,13 +329,14 @@ def check(root: Path = ROOT) -> list[str]:
 
 
 def write(root: Path = ROOT) -> list[str]:
-    """Rewrites every sourced table from its files; returns the pages changed."""
+    """Rewrites every sourced table from its files (those whose files are all there); returns
+    the pages changed."""
     changed = []
     for page in pages(root):
         text = page.read_text()
         lines = text.splitlines()
         for start, end, files, view in reversed(tables(text)):
-            if files is not None:
+            if files is not None and all((root / f).is_file() for f in files):
                 lines[start:end] = render(files, root, view)
         new = "\n".join(lines) + "\n"
         if new != text:

@@ -21,7 +21,7 @@ from leaps_mj.cli.args import (
 )
 from leaps_mj.cli.contract import one_line
 from leaps_mj.cli.progress import make_bar
-from leaps_mj.cli.search import REFINE_ROUNDS
+from leaps_mj.cli.search import REFINE_ROUNDS, add_cem_sizes
 from leaps_mj.dsl.printer import to_text
 from leaps_mj.sim.cases import CASES
 
@@ -52,18 +52,7 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
         default=250,
         help="unseen starts a corner each program is judged on (default 250)",
     )
-    p.add_argument(
-        "--iterations", type=int_in(1, 100_000), default=None, help="CEM iterations (default 40)"
-    )
-    p.add_argument(
-        "--population", type=int_in(2, 100_000), default=None, help="CEM population (default 64)"
-    )
-    p.add_argument(
-        "--train-per-corner",
-        type=int_in(1, 100_000),
-        default=None,
-        help="CEM's training starts a corner (default 64)",
-    )
+    add_cem_sizes(p)
     p.add_argument(
         "--refine",
         type=int_in(0, 100),

@@ -42,6 +42,22 @@ _CEM_ONLY = ("vae", "ppo", "no_ppo", "budget", "iterations", "population", "sigm
 _CEM_ONLY += ("no_while",)
 
 
+def add_cem_sizes(p: argparse.ArgumentParser) -> None:
+    """CEM's iterations and population, and the training starts a corner it scores on."""
+    p.add_argument(
+        "--iterations", type=int_in(1, 100_000), default=None, help="CEM iterations (default 40)"
+    )
+    p.add_argument(
+        "--population", type=int_in(2, 100_000), default=None, help="CEM population (default 64)"
+    )
+    p.add_argument(
+        "--train-per-corner",
+        type=int_in(1, 100_000),
+        default=None,
+        help="training starts a corner for the method (default 64)",
+    )
+
+
 def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None:
     p.add_argument("--vae", default=None, metavar="CKPT", help="VAE checkpoint (default: shipped)")
     if not baseline:
@@ -79,12 +95,7 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
         default=None,
         help="program episodes for the method (default 50000 a corner)",
     )
-    p.add_argument(
-        "--iterations", type=int_in(1, 100_000), default=None, help="CEM iterations (default 40)"
-    )
-    p.add_argument(
-        "--population", type=int_in(2, 100_000), default=None, help="CEM population (default 64)"
-    )
+    add_cem_sizes(p)
     p.add_argument(
         "--sigma",
         type=float_in(0.0, 100.0, lo_open=True),
@@ -102,12 +113,6 @@ def _add_search_args(p: argparse.ArgumentParser, baseline: bool = False) -> None
     )
     p.add_argument(
         "--no-while", action="store_true", help="decode IF/ELSE control laws only (no WHILE)"
-    )
-    p.add_argument(
-        "--train-per-corner",
-        type=int_in(1, 100_000),
-        default=None,
-        help="training starts a corner for the method (default 64)",
     )
     p.add_argument(
         "--heldout-per-corner",

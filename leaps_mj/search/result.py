@@ -147,10 +147,12 @@ def _refine_config_v1(old: dict[str, Any]) -> dict[str, Any]:
             new[b] = new.pop(a)
     if "polish_per_corner" in new:
         new["round_tuning_per_corner"] = new.pop("polish_per_corner")
-    if "polish_evals" in new or "polish_sigma" in new:
-        new["round_tuning"] = {"evals": new.pop("polish_evals"), "sigma": new.pop("polish_sigma")}
+    if "polish_evals" in new or "polish_sigma" in new:  # schema 1's defaults where one is missing
+        evals, sigma = new.pop("polish_evals", 6000), new.pop("polish_sigma", 0.15)
+        new["round_tuning"] = {"evals": evals, "sigma": sigma}
     if "tune_evals" in new or "tune_sigma" in new:
-        new["choice_tuning"] = {"evals": new.pop("tune_evals"), "sigma": new.pop("tune_sigma")}
+        evals, sigma = new.pop("tune_evals", 200_000), new.pop("tune_sigma", 0.05)
+        new["choice_tuning"] = {"evals": evals, "sigma": sigma}
     return new
 
 

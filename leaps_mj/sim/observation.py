@@ -1,4 +1,4 @@
-"""Observations of the arena: the 16 x 32 x 32 grid and the compact vector (README, the arena)."""
+"""Observations of the arena: the 16 x 32 x 32 grid and the compact vector (docs/task.md)."""
 
 from __future__ import annotations
 

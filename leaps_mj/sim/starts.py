@@ -13,7 +13,7 @@ Pose = tuple[float, float, float]
 Goal = tuple[float, float]
 
 NEAR_OBSTACLE_PROB = 0.3
-"""Share of episodes that start near the obstacle (README, the arena)."""
+"""Share of episodes that start near the obstacle (docs/task.md, starts)."""
 NEAR_RING = (0.08, 0.15)
 """A near start's centre-to-surface distance to the obstacle lies in this ring."""
 MIN_OBSTACLE_CLEARANCE = 0.08

@@ -32,8 +32,9 @@ How it plans (on a 0.02 grid in the frame of its start pose, which dead reckonin
   not certify is allowed at a small cost. After it, the planner knows its position only to
   within the step's length, and it widens what it knows by that much.
 
-Its failures are timeouts, never crashes, on the episodes measured (docs/generalisation.md, "What
-memory of the readings wins"). 250 episodes of ``extra`` take some 40 s on 2 cores.
+Its failures are timeouts, never crashes, on the episodes measured
+(docs/experiments/generalisation.md, "What memory of the readings wins"). 250 episodes of
+``extra`` take some 40 s on 2 cores.
 """
 
 from __future__ import annotations

@@ -12,8 +12,10 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "spec_example.prog"
 
 
 def test_check_prints_the_canonical_form(capsys):
+    """The example is written in canonical form below its header: check prints it back."""
     assert main(["check", str(EXAMPLE)]) == 0
-    assert capsys.readouterr().out == EXAMPLE.read_text()
+    header, body = EXAMPLE.read_text().split("\n", 1)
+    assert header.startswith("# ") and capsys.readouterr().out == body
 
 
 def test_check_reports_file_line_column_and_exits_2(tmp_path, capsys):
@@ -55,3 +57,17 @@ def test_missing_file_is_a_usage_error(tmp_path, capsys):
     missing = tmp_path / "nope.prog"
     assert main(["check", str(missing)]) == 2
     assert capsys.readouterr().err.strip() == f"{missing}: cannot read: No such file or directory"
+
+
+def test_python_m_leaps_mj_cli_is_the_command(tmp_path):
+    """The scripts that remake the shipped weights call `python -m leaps_mj.cli`."""
+    r = subprocess.run(
+        [sys.executable, "-m", "leaps_mj.cli", "check", str(EXAMPLE)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0 and r.stdout.startswith("MOVE 0.219\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "leaps_mj.cli", "nope"], capture_output=True, text=True
+    )
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1

@@ -21,8 +21,7 @@ from leaps_mj.dsl.printer import to_text
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.search.ppo import shipped_meta_controller_path
 from leaps_mj.vae.checkpoint import shipped_weights_path
-
-from .dsl.strategies import programs
+from tests.dsl.strategies import programs
 
 SEEK = Path(__file__).resolve().parents[2] / "examples" / "seek_goal.prog"
 

@@ -44,6 +44,10 @@ BLOCKS = [
 ]
 
 
+def test_the_readme_is_a_front_door_of_at_most_300_lines():
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 300
+
+
 def test_the_readme_has_runnable_blocks_of_both_languages():
     readme = [b for b in BLOCKS if str(b[0]) == "README.md"]
     assert {lang for *_, lang, _ in readme} == {"bash", "python"} and len(readme) >= 4

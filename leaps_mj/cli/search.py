@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from pathlib import Path
 
@@ -331,6 +330,8 @@ def _find(args: argparse.Namespace, method: str, use_ppo: bool) -> int:
 def _who(args: argparse.Namespace) -> str:
     """The command as best.prog's header names it: every option given that shapes the program
     (goal, seed, arena, training and refinement are added from the config)."""
+    from leaps_mj.experiments.outputs import shell_word
+
     who = f"baseline {args.name}" if args.command == "baseline" else args.command
     for flag, value in (
         ("--from", args.from_program),
@@ -346,7 +347,7 @@ def _who(args: argparse.Namespace) -> str:
         ("--physics", args.physics if args.physics != "kinematic" else None),
     ):
         if value is not None:
-            who += f" {flag} {shlex.quote(str(value))}"
+            who += f" {flag} {shell_word(value)}"
     for flag, on in (("--no-ppo", getattr(args, "no_ppo", False)), ("--no-while", args.no_while)):
         if on:
             who += f" {flag}"

@@ -4,6 +4,7 @@ the CEM curve, the best program's video and .rrd), a tuned program, a neural bas
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -39,13 +40,61 @@ def refine_options(refine) -> str:
     )
 
 
+def shell_word(text: str | Path) -> str:
+    """``text`` as one word a POSIX shell reads back as ``text``, on one line: ``shlex.quote``
+    for printable text, else bash's ``$'...'`` with every character that is not printable
+    escaped. A header comment that names a path so can never end before the line does (a path
+    with a newline in it would otherwise put its tail into the program)."""
+    text = str(text)
+    if text.isprintable():
+        return shlex.quote(text)
+    out = []
+    for c in text:
+        if c in "\\'":
+            out.append("\\" + c)
+        elif c.isprintable():
+            out.append(c)
+        elif c in _ESCAPES:
+            out.append(_ESCAPES[c])
+        elif ord(c) < 0x80:  # bash's \x is a byte; \u writes a character as UTF-8
+            out.append(f"\\x{ord(c):02x}")
+        elif 0xDC80 <= ord(c) <= 0xDCFF:  # a byte of a name that was not UTF-8 (surrogateescape)
+            out.append(f"\\x{ord(c) - 0xDC00:02x}")
+        elif ord(c) < 0x10000:
+            out.append(f"\\u{ord(c):04x}")
+        else:
+            out.append(f"\\U{ord(c):08x}")
+    return "$'" + "".join(out) + "'"
+
+
+_ESCAPES = {"\n": "\\n", "\t": "\\t", "\r": "\\r"}
+
+
 def eval_command(out: Path, result: SearchResult) -> str:
     """The ``leaps-mj eval`` command that reproduces the held-out figure exactly."""
     hc = result.config.heldout_config()
-    arena = f" --arena {out / 'arena.json'}" if hc.arena is not None else ""
+    arena = f" --arena {shell_word(out / 'arena.json')}" if hc.arena is not None else ""
     return (
-        f"leaps-mj eval {out / 'best.prog'} --mode {hc.mode} --per-corner {hc.per_corner} "
-        f"--seed {hc.seed} --goal {goal_arg(result.config.goals)}{arena}"
+        f"leaps-mj eval {shell_word(out / 'best.prog')} --mode {hc.mode} --per-corner "
+        f"{hc.per_corner} --seed {hc.seed} --goal {goal_arg(result.config.goals)}{arena}"
+    )
+
+
+def found_by(who: str, cfg, out: Path) -> str:
+    """best.prog's header line: the command that found it (``who``: the command and the options
+    given, its words quoted already; ``cfg``: its ``SearchConfig``)."""
+    return (
+        f"# found by: leaps-mj {who} --goal {goal_arg(cfg.goals)} --seed {cfg.seed} "
+        + (f"--train-on {cfg.fitness.train_on} " if cfg.fitness.train_on != "corners" else "")
+        + (f"--arena {shell_word(out / 'arena.json')} " if cfg.arena is not None else "")
+        + (
+            refine_options(cfg.refine) + " "
+            if cfg.refine.rounds
+            else "--refine 0 "  # refinement is on by default
+            if who.split()[0] == "search"
+            else ""
+        )
+        + f"({cfg.fitness.mode} mode)"
     )
 
 
@@ -68,20 +117,7 @@ def write_search(
     with staged([out / n for n in names]) as tmps:
         files = dict(zip(names, tmps, strict=True))
         write_text(
-            files["best.prog"],
-            f"# found by: leaps-mj {who} --goal {goal_arg(cfg.goals)} --seed {cfg.seed} "
-            + (f"--train-on {cfg.fitness.train_on} " if cfg.fitness.train_on != "corners" else "")
-            + (f"--arena {out / 'arena.json'} " if cfg.arena is not None else "")
-            + (
-                refine_options(cfg.refine) + " "
-                if cfg.refine.rounds
-                else "--refine 0 "  # refinement is on by default
-                if who.split()[0] == "search"
-                else ""
-            )
-            + f"({cfg.fitness.mode} mode)\n"
-            + to_text(result.program)
-            + "\n",
+            files["best.prog"], found_by(who, cfg, out) + "\n" + to_text(result.program) + "\n"
         )
         if "cem.png" in files:
             title = f"{who}, goal {goal_arg(cfg.goals)}, seed {cfg.seed}"
@@ -106,12 +142,12 @@ def tune_judge_command(out: Path, cfg, arena_path: str | None) -> str:
     ``TuneProgramConfig``)."""
     mode = cfg.fitness.mode
     if cfg.fitness.train_on != "corners":
-        return f"leaps-mj generalise {out} --per-case 250 --seed 0" + (
+        return f"leaps-mj generalise {shell_word(out)} --per-case 250 --seed 0" + (
             "" if mode == "cyclic" else f" --mode {mode}"
         )
-    judge = f"leaps-mj eval {out} --mode {mode} --per-corner 1000 --seed 1000000"
+    judge = f"leaps-mj eval {shell_word(out)} --mode {mode} --per-corner 1000 --seed 1000000"
     judge += "" if len(cfg.goals) > 1 else f" --goal {goal_arg(cfg.goals)}"
-    return judge + ("" if arena_path is None else f" --arena {arena_path}")
+    return judge + ("" if arena_path is None else f" --arena {shell_word(arena_path)}")
 
 
 def tune_header(
@@ -120,9 +156,9 @@ def tune_header(
     """The comment lines above a tuned program: the command that made it, what the tuning did,
     and how to judge it. ``given``: the options set otherwise than by default, by name."""
     fit = cfg.fitness
-    who = f"leaps-mj tune {source} --train-on {fit.train_on} --seed {fit.seed}"
+    who = f"leaps-mj tune {shell_word(source)} --train-on {fit.train_on} --seed {fit.seed}"
     who += "" if len(cfg.goals) > 1 else f" --goal {goal_arg(cfg.goals)}"
-    who += "" if arena_path is None else f" --arena {arena_path}"
+    who += "" if arena_path is None else f" --arena {shell_word(arena_path)}"
     for dest, value in given.items():
         who += f" --{dest.replace('_', '-')} {value}"
     b, a = result.before, result.after
@@ -139,7 +175,7 @@ def tune_header(
 def write_tuned(out: Path, header: list[str], program) -> None:
     """The tuned program under its header, written whole (the folder made if missing)."""
     with staged([out]) as (tmp,):
-        tmp.write_text("\n".join(header) + "\n" + to_text(program), encoding="utf-8")
+        write_text(tmp, "\n".join(header) + "\n" + to_text(program) + "\n")
 
 
 # --- leaps-mj baseline ppo-neural ---------------------------------------------------------------

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import importlib.resources
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -80,6 +81,21 @@ class Arena:
         return mujoco.MjData(self.model)
 
 
+FACE_DIGITS = 12
+"""Significant digits a wall face is read back to: a wall placed at ``w + t`` with half-thickness
+``t`` reads back as ``w`` only up to a rounding (a 2.0-wide floor as 1.9999999999999998), and a
+corner goal at ``w`` would then lie outside the floor."""
+
+
+def wall_face(value: float) -> float:
+    """A wall's inner face as it was meant: the nearest number of FACE_DIGITS significant digits
+    when it lies within 4 ulps of ``value`` (a rounding of the sum that placed the wall), else
+    ``value`` itself."""
+    value = float(value)
+    meant = float(f"{value:.{FACE_DIGITS}g}")
+    return meant if abs(meant - value) <= 4 * math.ulp(value) else value
+
+
 def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
     left, right, bottom, top = (m.geom(name) for name in WALLS)
     obstacle_body = m.body(OBSTACLE_BODY).id
@@ -101,10 +117,10 @@ def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
         raise ArenaFileError(f"{source}: the {GOAL_BODY!r} body has no goal sites")
     agent = m.geom(AGENT_GEOM)
     return Layout(
-        xmin=float(left.pos[0] + left.size[0]),
-        xmax=float(right.pos[0] - right.size[0]),
-        ymin=float(bottom.pos[1] + bottom.size[1]),
-        ymax=float(top.pos[1] - top.size[1]),
+        xmin=wall_face(left.pos[0] + left.size[0]),
+        xmax=wall_face(right.pos[0] - right.size[0]),
+        ymin=wall_face(bottom.pos[1] + bottom.size[1]),
+        ymax=wall_face(top.pos[1] - top.size[1]),
         obstacles=tuple(obstacles),
         goals=goals,
         goal_half_size=float(m.site(GOAL_MOCAP).size[0]),

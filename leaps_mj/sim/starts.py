@@ -88,7 +88,7 @@ def check_goal(goal: Sequence[float], layout: Layout) -> Goal:
             f"[{layout.ymin}, {layout.ymax}]"
         )
     if layout.obstacle_distance(*g) <= 0.0:
-        raise ValueError(f"goal {g} is inside the obstacle")
+        raise ValueError(f"goal {g} is inside {_nearest_obstacle(layout, *g)}")
     return g
 
 
@@ -110,13 +110,23 @@ def check_start(start: Sequence[float], goal: Goal, layout: Layout) -> Pose:
         )
     if layout.obstacle_distance(x, y) <= r:
         raise ValueError(
-            f"start {(x, y, theta)} is inside the obstacle: its centre must be more than the "
-            f"agent radius {r} from the obstacle surface "
+            f"start {(x, y, theta)} is inside {_nearest_obstacle(layout, x, y)}: its centre must "
+            f"be more than the agent radius {r} from the obstacle surface "
             f"(distance {layout.obstacle_distance(x, y):.4f})"
         )
     if layout.in_goal(x, y, goal):
         raise ValueError(f"start {(x, y, theta)} is inside the goal region of {goal}")
     return (x, y, math.remainder(theta, math.tau))
+
+
+def _nearest_obstacle(layout: Layout, x: float, y: float) -> str:
+    """The obstacle nearest (x, y), as an arena file names it: ``the obstacle`` when there is
+    one, else ``obstacles[k] (centre (cx, cy), size w x h)``."""
+    if len(layout.obstacles) == 1:
+        return "the obstacle"
+    k = min(range(len(layout.obstacles)), key=lambda i: layout.obstacles[i].distance(x, y))
+    b = layout.obstacles[k]
+    return f"obstacles[{k}] (centre ({b.cx:g}, {b.cy:g}), size {2 * b.hx:g} x {2 * b.hy:g})"
 
 
 def _floats(values: Sequence[float], n: int, name: str, form: str) -> tuple[float, ...]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -172,16 +173,52 @@ def load_variant(path: str | Path) -> Variant:
     except OSError as e:
         raise VariantError(f"{path}: cannot read it ({e.strerror})") from None
     try:
-        doc = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+        if path.suffix.lower() == ".toml":
+            doc = tomllib.loads(text)
+        else:
+            doc = json.loads(text, object_pairs_hook=_no_repeated_keys)
     except json.JSONDecodeError as e:
         raise VariantError(f"{path}:{e.lineno}:{e.colno}: not JSON ({e.msg})") from None
     except tomllib.TOMLDecodeError as e:
-        raise VariantError(f"{path}: not TOML ({e})") from None
+        raise VariantError(_toml_error(path, e, text)) from None
+    except _RepeatedKey as e:
+        raise VariantError(f"{path}: the key {e.key!r} is given twice") from None
     except RecursionError:
         raise VariantError(f"{path}: nested too deeply to be an arena file") from None
     except ValueError as e:  # e.g. an integer beyond Python's digit limit
         raise VariantError(f"{path}: not a valid file ({clip_text(str(e))})") from None
     return from_dict(doc, str(path))
+
+
+class _RepeatedKey(ValueError):
+    def __init__(self, key: str):
+        super().__init__(key)
+        self.key = key
+
+
+def _no_repeated_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object, refused when a key repeats (json.loads would keep the last silently)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _RepeatedKey(key)
+        out[key] = value
+    return out
+
+
+_TOML_WHERE = re.compile(r"^(?P<msg>.*?) \(at line (?P<line>\d+), column (?P<col>\d+)\)$")
+_TOML_END = re.compile(r"^(?P<msg>.*?) \(at end of document\)$")
+
+
+def _toml_error(path: Path, e: tomllib.TOMLDecodeError, text: str) -> str:
+    """``FILE:LINE:COL: not TOML (...)``, as a JSON error reads (the end of the document: the
+    line after its last)."""
+    if m := _TOML_WHERE.match(str(e)):
+        return f"{path}:{m.group('line')}:{m.group('col')}: not TOML ({m.group('msg')})"
+    if m := _TOML_END.match(str(e)):
+        line = text.count("\n") + 1
+        return f"{path}:{line}:1: not TOML ({m.group('msg')}: the file ends first)"
+    return f"{path}: not TOML ({e})"
 
 
 def from_dict(doc: Any, where: str = "arena") -> Variant:
@@ -191,9 +228,12 @@ def from_dict(doc: Any, where: str = "arena") -> Variant:
     for key in doc:
         if key not in KEYS:
             raise VariantError(f"{where}: unknown field {key!r} (fields: {', '.join(KEYS)})")
-    name = doc.get("name", Path(where).stem if where != "arena" else "")
-    if not isinstance(name, str):
-        raise VariantError(f"{where}: name must be text, got {name!r}")
+    stem = Path(where).stem if where != "arena" else ""
+    name = doc.get("name", "".join(c if c.isprintable() else "?" for c in stem))
+    if not isinstance(name, str) or not name.isprintable():
+        raise VariantError(
+            f"{where}: name must be one line of printable text, got {clip_text(repr(name))}"
+        )
     size = _pair(doc.get("size", [1.0, 1.0]), f"{where}: size")
     for v in size:
         if not SIZE_RANGE[0] <= v <= SIZE_RANGE[1]:

@@ -90,6 +90,7 @@ def test_a_resized_arena_has_its_walls_where_the_file_says():
         ({"goals": "anywhere"}, r"goals 'anywhere'"),
         ({"obstacle": []}, r"unknown field 'obstacle'"),
         ({"obstacles": [{"center": [0.5, 0.5]}]}, r"obstacles\[0\]: a box is"),
+        ({"name": "two\nlines"}, r"name must be one line of printable text, got 'two\\nlines'"),
     ],
 )
 def test_bad_variants_name_the_field(doc, message, tmp_path):
@@ -107,6 +108,33 @@ def test_a_file_that_is_not_json_names_line_and_column(tmp_path):
         load_variant(path)
     with pytest.raises(VariantError, match="a .json or .toml file"):
         load_variant(tmp_path / "arena.xml")
+
+
+def test_a_key_given_twice_is_refused_naming_it(tmp_path):
+    """json.loads keeps the last of two equal keys: the first size would be lost without a word."""
+    path = tmp_path / "twice.json"
+    path.write_text('{"size": [1.0, 1.0], "obstacles": [], "size": [2.0, 2.0]}')
+    with pytest.raises(VariantError, match=r"twice.json: the key 'size' is given twice"):
+        load_variant(path)
+    path.write_text('{"obstacles": [{"center": [0.5, 0.5], "size": [0.2, 0.2], "size": [1, 1]}]}')
+    with pytest.raises(VariantError, match=r"the key 'size' is given twice"):
+        load_variant(path)
+
+
+def test_a_file_that_is_not_toml_names_line_and_column(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('size = [1.0, 1.0\nname = "x"\n')
+    with pytest.raises(VariantError, match=r"bad.toml:2:1: not TOML \(Unclosed array\)"):
+        load_variant(path)
+    path.write_text('name = "x"\nsize = [1.0, 1.0\n')
+    with pytest.raises(VariantError, match=r"bad.toml:3:1: not TOML \(Unclosed array: the file"):
+        load_variant(path)
+
+
+def test_a_file_whose_name_is_not_printable_gets_a_printable_default_name(tmp_path):
+    path = tmp_path / "two\nlines.json"
+    path.write_text("{}")
+    assert load_variant(path).name == "two?lines"
 
 
 # --- shortest paths --------------------------------------------------------------------------
@@ -306,3 +334,20 @@ def test_an_arena_records_the_variant_it_was_built_from_name_included():
     built = build_arena(extra_obstacles=[Box(0.2, 0.8, 0.05, 0.05)])
     t = rollout(parse("MOVE 0.1"), ArenaEnv(obs_mode="vector", arena=built), seed=0)
     assert t.arena is not None and t.arena.obstacles[1] == Box(0.2, 0.8, 0.05, 0.05)
+
+
+@pytest.mark.parametrize("step", [0.07, 0.13])
+def test_every_size_the_format_allows_reads_back_as_given(step):
+    """Wall faces read back from MuJoCo up to a rounding (a 2.0-wide floor as
+    1.9999999999999998): the compiled layout is the variant's, and every corner goal lies on
+    the floor, for sizes across [0.3, 5] in steps that are not binary fractions."""
+    from leaps_mj.sim.starts import check_goal
+
+    sizes = [round(0.3 + k * step, 2) for k in range(int(4.7 / step) + 1)] + [1.96, 1.98, 2.0]
+    for w in sizes:
+        v = Variant(size=(w, round(5.3 - w, 2)), obstacles=())
+        lay = v.arena().layout
+        assert (lay.xmax, lay.ymax) == v.size
+        assert lay == v.layout
+        for g in lay.goals:
+            assert check_goal(g, lay) == g

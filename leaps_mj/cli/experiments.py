@@ -74,11 +74,12 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
 def _demo(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from leaps_mj.atomic import refuse_folders
     from leaps_mj.experiments.demo import (
-        SUMMARY_FILES,
         DemoConfig,
         QuickTrainConfig,
+        check_demo_out,
+        finished_searches,
+        quick_sources,
         run_demo,
         train_quick,
         write_demo_summary,
@@ -106,25 +107,34 @@ def _demo(args: argparse.Namespace) -> int:
         cfg = replace(cfg, fitness=replace(cfg.fitness, per_corner=args.train_per_corner))
     cfg = replace(cfg, refine=replace(cfg.refine, rounds=args.refine))
     progress = not args.no_progress
-    # demo.json says the searches' folders beside it are one run's: an earlier run's goes now,
-    # and this run's comes only once every search is written.
-    refuse_folders([out / n for n in SUMMARY_FILES])
-    (out / "demo.json").unlink(missing_ok=True)
+    check_demo_out(out, cfg)  # every path it writes, before any work
     if args.train:
-        print(f"== training a small VAE and meta-controller in {out / 'train'}", flush=True)
-        vae, mc, sources = train_quick(out / "train", QuickTrainConfig(seed=args.seed), progress)
+        sources = quick_sources(out / "train")
     else:
-        from leaps_mj.search.ppo import load_meta_controller, shipped_meta_controller_path
-        from leaps_mj.vae.checkpoint import load_vae, shipped_weights_path
+        from leaps_mj.search.ppo import shipped_meta_controller_path
+        from leaps_mj.vae.checkpoint import shipped_weights_path
 
-        vae = load_vae()
-        mc = load_meta_controller(None, vae)
         sources = {
             "vae": str(shipped_weights_path()),
             "meta_controller": str(shipped_meta_controller_path()),
         }
+    finished = finished_searches(out, cfg, sources)  # a search made another way: refused
+    # demo.json says the searches' folders beside it are one run's: an earlier run's goes now,
+    # and this run's comes only once every search is written.
+    (out / "demo.json").unlink(missing_ok=True)
+    if args.train:
+        print(f"== training a small VAE and meta-controller in {out / 'train'}", flush=True)
+        vae, mc, _ = train_quick(out / "train", QuickTrainConfig(seed=args.seed), progress)
+    else:
+        from leaps_mj.search.ppo import load_meta_controller
+        from leaps_mj.vae.checkpoint import load_vae
+
+        vae = load_vae()
+        mc = load_meta_controller(None, vae)
     searches = cfg.searches((args.arena or BASE).layout.goals)
     print(demo_lines(cfg, len(searches)), flush=True)
+    for name in finished:
+        print(f"== {name}: finished by an earlier run of this demo, kept ({out / name})")
     bars: list = []
 
     def on_search(name, scfg) -> None:
@@ -143,7 +153,9 @@ def _demo(args: argparse.Namespace) -> int:
         )
         bars[0].set_postfix(best=f"{rec.best:.2f}", candidates=rec.candidates)
 
-    rows, results = run_demo(vae, mc, out, cfg, sources, on_search, on_iteration, on_refine)
+    rows, programs = run_demo(
+        vae, mc, out, cfg, sources, on_search, on_iteration, on_refine, finished
+    )
     for b in bars:
         b.close()
     for r in rows:
@@ -154,7 +166,7 @@ def _demo(args: argparse.Namespace) -> int:
             print("\n".join("    " + line for line in r.simplified.splitlines()))
     print()
     print("\n".join(demo_table(rows, cfg.heldout_per_corner)))
-    write_demo_summary(out, rows, results, cfg)
+    write_demo_summary(out, rows, programs, cfg)
     print(f"\noutputs in {out}/: trajectories.png, demo.json, and per search best.prog, ")
     print("  result.json, cem.png" + ("" if args.no_video else ", best.mp4, best.rrd"))
     return 0

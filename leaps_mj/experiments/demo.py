@@ -11,14 +11,15 @@ from pathlib import Path
 from typing import Any
 
 from leaps_mj.atomic import staged, write_text
-from leaps_mj.dsl.printer import to_text
-from leaps_mj.dsl.simplify import simplify
+from leaps_mj.dsl.ast import Program
+from leaps_mj.dsl.parser import parse
+from leaps_mj.errors import UserError
 from leaps_mj.experiments.outputs import search_files, write_search
 from leaps_mj.search.cem import CEMConfig
 from leaps_mj.search.evaluate import EvalConfig, corner_starts
 from leaps_mj.search.fitness import FitnessConfig
 from leaps_mj.search.refine import RefineConfig
-from leaps_mj.search.result import length
+from leaps_mj.search.result import read_result
 from leaps_mj.search.search import SearchConfig, SearchResult, run_search
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.rollout import rollout
@@ -94,6 +95,111 @@ class DemoRow:
     out: str
 
 
+class DemoMismatch(UserError):
+    """A demo folder holding a search made another way (the message names the field)."""
+
+
+def _flat(doc: Any, path: str = "") -> dict[str, Any]:
+    if isinstance(doc, dict):
+        out: dict[str, Any] = {}
+        for k, v in doc.items():
+            out |= _flat(v, f"{path}.{k}" if path else str(k))
+        return out
+    return {path: doc}
+
+
+def finished_search(
+    folder: Path, scfg: SearchConfig, sources: dict[str, Any], video: bool
+) -> dict[str, Any] | None:
+    """The result.json of a search this demo would run, when ``folder`` holds it whole (made
+    with the same config and weights, with its video if the demo makes one); None when the
+    folder holds no finished search, or one without the video asked for.
+
+    Raises:
+        DemoMismatch: The folder holds a search made with another config or other weights.
+    """
+    path = folder / "result.json"
+    if not path.is_file():
+        return None
+    doc = read_result(path)
+    ours = json.loads(json.dumps(scfg.to_dict()))
+    theirs, mine = _flat(doc.get("config")), _flat(ours)
+    for key in sorted(set(theirs) | set(mine)):
+        if theirs.get(key) != mine.get(key):
+            raise DemoMismatch(
+                f"{folder}: holds a search made with {key}={theirs.get(key)!r}, this demo asks "
+                f"for {key}={mine.get(key)!r}; choose another --out"
+            )
+    if doc.get("sources") != sources:
+        raise DemoMismatch(
+            f"{folder}: holds a search made with other weights ({doc.get('sources')}); choose "
+            "another --out"
+        )
+    if video and not all((folder / n).is_file() for n in ("best.mp4", "best.rrd")):
+        return None
+    return doc
+
+
+def check_demo_out(out: Path, cfg: DemoConfig) -> None:
+    """Every path the demo will write checked before any work: a file where a search's folder
+    goes, a folder where a file goes.
+
+    Raises:
+        UserError: naming the path.
+    """
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: exists and is not a directory")
+    for name in SUMMARY_FILES:
+        if (out / name).is_dir():
+            raise UserError(f"{out / name}: is a directory, where the demo writes a file")
+    for name, _ in cfg.searches((cfg.arena or BASE).layout.goals):
+        folder = out / name
+        if folder.exists() and not folder.is_dir():
+            raise UserError(f"{folder}: is a file, where the demo writes a search's folder")
+        for file in search_files(cfg.video, cfg.arena is not None):
+            if (folder / file).is_dir():
+                raise UserError(f"{folder / file}: is a directory, where the demo writes a file")
+
+
+def finished_searches(out: Path, cfg: DemoConfig, sources: dict[str, Any]) -> dict[str, dict]:
+    """The searches an earlier run of this demo finished in ``out``, by name: the demo keeps
+    them (run again, it resumes).
+
+    Raises:
+        DemoMismatch: a search there was made with another config or other weights.
+    """
+    finished = {}
+    for name, scfg in cfg.searches((cfg.arena or BASE).layout.goals):
+        doc = finished_search(out / name, scfg, sources, cfg.video)
+        if doc is not None:
+            finished[name] = doc
+    return finished
+
+
+def _row(name: str, scfg: SearchConfig, doc: dict[str, Any], seconds: float, out: Path) -> DemoRow:
+    """A search's row of the table, from its result.json."""
+    overall = doc["heldout"]["overall"]
+    return DemoRow(
+        name=name,
+        goals=[list(g) for g in scfg.goals],
+        text=doc["best"]["text"],
+        simplified=doc["best"]["simplified"],
+        statements=doc["best"]["length"]["statements"],
+        tokens=doc["best"]["length"]["tokens"],
+        success=overall["success_rate"],
+        corner_success={
+            f"{c['goal'][0]:g},{c['goal'][1]:g}": c["success_rate"]
+            for c in doc["heldout"]["corners"]
+        },
+        clear_success=overall["clear_success"],
+        blocked_success=overall["blocked_success"],
+        mean_return=overall["mean_return"],
+        evaluations=doc["evaluations"],
+        seconds=seconds,
+        out=str(out / name),
+    )
+
+
 def run_demo(
     vae,
     meta_controller,
@@ -103,41 +209,28 @@ def run_demo(
     on_search: Callable[[str, SearchConfig], None] | None = None,
     on_iteration: Callable | None = None,
     on_refine: Callable | None = None,
-) -> tuple[list[DemoRow], dict[str, SearchResult]]:
-    """Runs the demo's searches, each one's files written into ``out / name`` as it ends."""
+    finished: dict[str, dict] | None = None,
+) -> tuple[list[DemoRow], dict[str, Program]]:
+    """Runs the demo's searches, each one's files written into ``out / name`` as it ends; those
+    in ``finished`` (:func:`check_demo_out`) are kept as they are. Returns the table's rows and
+    each search's program."""
+    finished = finished or {}
     corners = (cfg.arena or BASE).layout.goals
-    rows, results = [], {}
+    rows, programs = [], {}
     for name, scfg in cfg.searches(corners):
-        if on_search is not None:
-            on_search(name, scfg)
-        t0 = time.perf_counter()
-        result = run_search(vae, scfg, meta_controller, on_iteration, None, sources, on_refine)
-        write_demo_search(out / name, result, cfg.video)
-        results[name] = result
-        overall = result.heldout.overall()
-        simple = simplify(result.program).program
-        rows.append(
-            DemoRow(
-                name=name,
-                goals=[list(g) for g in scfg.goals],
-                text=to_text(result.program),
-                simplified=to_text(simple),
-                statements=length(result.program)["statements"],
-                tokens=length(result.program)["tokens"],
-                success=overall.success_rate,
-                corner_success={
-                    f"{g[0]:g},{g[1]:g}": s.success_rate
-                    for g, s in sorted(result.heldout.per_corner().items())
-                },
-                clear_success=overall.clear_success,
-                blocked_success=overall.blocked_success,
-                mean_return=overall.mean_return,
-                evaluations=result.evaluations,
-                seconds=time.perf_counter() - t0,
-                out=str(out / name),
-            )
-        )
-    return rows, results
+        if name in finished:
+            doc = finished[name]
+            seconds = doc["seconds"]
+        else:
+            if on_search is not None:
+                on_search(name, scfg)
+            t0 = time.perf_counter()
+            result = run_search(vae, scfg, meta_controller, on_iteration, None, sources, on_refine)
+            doc = write_demo_search(out / name, result, cfg.video)
+            seconds = time.perf_counter() - t0
+        rows.append(_row(name, scfg, doc, seconds, out))
+        programs[name] = parse(doc["best"]["text"])
+    return rows, programs
 
 
 SUMMARY_FILES = ("trajectories.png", "demo.json")
@@ -145,25 +238,27 @@ SUMMARY_FILES = ("trajectories.png", "demo.json")
 beside it is this run's."""
 
 
-def write_demo_search(path: Path, result: SearchResult, video: bool) -> None:
-    """One search's folder. An earlier demo's search there goes first, result.json (which says
-    "whole") before the rest, so that none of its files stays beside this run's."""
+def write_demo_search(path: Path, result: SearchResult, video: bool) -> dict[str, Any]:
+    """One search's folder (its result.json returned). An earlier search there goes first,
+    result.json (which says "whole") before the rest, so that none of its files stays beside
+    this run's."""
     if (path / "result.json").is_file():
         for name in reversed(search_files(True, True)):
             (path / name).unlink(missing_ok=True)
-    write_search(path, result, "demo", video=video)
+    doc, _ = write_search(path, result, "demo", video=video)
+    return doc
 
 
 def write_demo_summary(
-    out: Path, rows: list[DemoRow], results: dict[str, SearchResult], cfg: DemoConfig
+    out: Path, rows: list[DemoRow], programs: dict[str, Program], cfg: DemoConfig
 ) -> None:
     """trajectories.png (the programs from unseen starts) and demo.json, both or neither."""
     with staged([out / n for n in SUMMARY_FILES]) as (figure, summary):
-        plots.trajectories(figure_panels(results, cfg), (cfg.arena or BASE).layout, figure)
+        plots.trajectories(figure_panels(programs, cfg), (cfg.arena or BASE).layout, figure)
         write_text(summary, json.dumps(rows_json(rows, cfg), indent=1))
 
 
-def figure_panels(results: dict[str, SearchResult], cfg: DemoConfig) -> list[tuple[str, list]]:
+def figure_panels(programs: dict[str, Program], cfg: DemoConfig) -> list[tuple[str, list]]:
     """Two panels on the same unseen starts (the first held-out start of each corner, 3 each):
     each corner's own program, and the one program searched for all corners."""
     arena = (cfg.arena or BASE).arena()
@@ -176,13 +271,14 @@ def figure_panels(results: dict[str, SearchResult], cfg: DemoConfig) -> list[tup
         t = rollout(program, env, goal=goal, start=start, mode=cfg.fitness.mode)
         return {"poses": t.poses, "goal": goal, "success": t.success}
 
-    own = {tuple(r.config.goals[0]): r.program for n, r in results.items() if n != "all_corners"}
+    goals = dict(cfg.searches(layout.goals))
+    own = {goals[n].goals[0]: p for n, p in programs.items() if n != "all_corners"}
     panels = []
     if own:
         eps = [episode(own[g], g, s) for g, s in pairs if g in own]
         panels.append(("each corner's own program, unseen starts", eps))
-    if "all_corners" in results:
-        prog = results["all_corners"].program
+    if "all_corners" in programs:
+        prog = programs["all_corners"]
         eps = [episode(prog, g, s) for g, s in pairs]
         panels.append(("one program for all corners, the same starts", eps))
     return panels
@@ -212,6 +308,11 @@ class QuickTrainConfig:
     threads: int = 1
     """torch threads for the VAE: one is safe everywhere, as OpenMP threads spin-wait on each
     other while another process holds a core."""
+
+
+def quick_sources(out: Path) -> dict[str, str]:
+    """Where ``train_quick`` into ``out`` keeps the VAE and meta-controller it trains."""
+    return {"vae": str(out / "vae" / "checkpoint.pt"), "meta_controller": str(out / "ppo")}
 
 
 def train_quick(out: Path, cfg: QuickTrainConfig, progress: bool = True):
@@ -255,4 +356,4 @@ def train_quick(out: Path, cfg: QuickTrainConfig, progress: bool = True):
         progress=progress,
     )
     mc = load_meta_controller(ppo_dir, vae)
-    return vae, mc, {"vae": str(vae_dir / "checkpoint.pt"), "meta_controller": str(ppo_dir)}
+    return vae, mc, quick_sources(out)

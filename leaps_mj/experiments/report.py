@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from leaps_mj.atomic import staged, write_text
+from leaps_mj.experiments.records import RecordError
 from leaps_mj.experiments.validate import RESULTS, read_results
 from leaps_mj.sim.variants import BASE
 
@@ -125,6 +126,8 @@ def write_report(out: Path) -> list[VaeRow]:
     from leaps_mj.viz import plots
 
     lines = read_results(out / RESULTS, repair=False)  # a report never rewrites the results
+    if not lines:
+        raise RecordError(f"{out / RESULTS}: holds no results record; nothing to report")
     table = rows(lines)
     names = ("table.md", "table.csv", "vae_losses.png", "cem_curves.png")
     names += ("trajectories.png", "ppo_quiver.png")
@@ -139,21 +142,20 @@ def write_report(out: Path) -> list[VaeRow]:
         plots.vae_losses(histories, tmp["vae_losses.png"])
         plots.cem_curves(curves, tmp["cem_curves.png"])
         layout = BASE.layout
+        # Every figure is drawn, empty where no unit has finished yet: the set is one report's.
         episodes = [e for r in ok if r["kind"] == "cem" for e in r["outputs"].get("episodes", [])]
-        if episodes:
-            n = sum(1 for r in ok if r["kind"] == "cem")
-            title = f"{n} searches: each best program from its first held-out start"
-            plots.trajectories([(title, episodes)], layout, tmp["trajectories.png"])
+        n = sum(1 for r in ok if r["kind"] == "cem")
+        title = f"{n} searches: each best program from its first held-out start"
+        plots.trajectories([(title, episodes)], layout, tmp["trajectories.png"])
         finals = [f for r in ok if r["kind"] == "ppo" for f in r["outputs"].get("finals", [])]
-        if finals:
-            n = sum(1 for r in ok if r["kind"] == "ppo")
-            wins = np.array([f["success"] for f in finals], bool)
-            plots.final_poses(
-                np.array([f["final"] for f in finals], float),
-                wins,
-                layout,
-                tmp["ppo_quiver.png"],
-                f"{n} meta-controllers, their own programs on {len(finals)} fresh episodes: "
-                f"{100 * wins.mean():.1f}% success",
-            )
+        n = sum(1 for r in ok if r["kind"] == "ppo")
+        wins = np.array([f["success"] for f in finals], bool)
+        share = f": {100 * wins.mean():.1f}% success" if finals else ""
+        plots.final_poses(
+            np.array([f["final"] for f in finals], float).reshape(-1, 3),
+            wins,
+            layout,
+            tmp["ppo_quiver.png"],
+            f"{n} meta-controllers, their own programs on {len(finals)} fresh episodes{share}",
+        )
     return table

@@ -28,6 +28,7 @@ import numpy as np
 
 from leaps_mj.atomic import write_text
 from leaps_mj.errors import UserError
+from leaps_mj.experiments.records import check_record
 from leaps_mj.experiments.units import FAIL_UNITS, files_of, run_unit
 from leaps_mj.workers import end_workers
 
@@ -222,6 +223,8 @@ def read_results(path: Path, repair: bool = True) -> list[dict]:
 
     Raises:
         SweepMismatch: a line before the last is not a whole JSON record.
+        RecordError: a whole line is not the record its unit's kind writes (the message names
+            the line and the field).
     """
     if not path.exists():
         return []
@@ -237,6 +240,7 @@ def read_results(path: Path, repair: bool = True) -> list[dict]:
             if n < len(raws):
                 raise SweepMismatch(f"{path}:{n}: not a results record; fix or remove that line")
             break  # the torn last line
+        check_record(record, f"{path}:{n}")
         lines.append(record)
         good += len(raw)
     if repair and good != len(data):
@@ -253,7 +257,26 @@ def _append(path: Path, record: dict) -> None:
         os.fsync(f.fileno())
 
 
-def _check_sweep_file(out: Path, cfg: SweepConfig) -> None:
+def check_sweep_dir(out: Path) -> None:
+    """Refuses a sweep folder that the sweep cannot write into, before any work: a file where its
+    ``units`` folder goes, a folder where one of its files goes.
+
+    Raises:
+        SweepMismatch: naming the path.
+    """
+    if out.exists() and not out.is_dir():
+        raise SweepMismatch(f"{out}: exists and is not a directory")
+    units = out / "units"
+    if units.exists() and not units.is_dir():
+        raise SweepMismatch(f"{units}: is a file, where the sweep keeps its units' files")
+    files = (RESULTS, SWEEP, "table.md", "table.csv", "vae_losses.png", "cem_curves.png")
+    for name in (*files, "trajectories.png", "ppo_quiver.png"):
+        if (out / name).is_dir():
+            raise SweepMismatch(f"{out / name}: is a directory, where the sweep writes a file")
+
+
+def _check_sweep_file(out: Path, cfg: SweepConfig) -> bool:
+    """Refuses a folder made by another sweep config; True when sweep.json is still to write."""
     path = out / SWEEP
     ours = {"schema_version": SCHEMA_VERSION, "config": asdict(cfg)}
     if path.exists():
@@ -270,17 +293,62 @@ def _check_sweep_file(out: Path, cfg: SweepConfig) -> None:
                     f"{out}: made with {key}={theirs.get(key)!r}, this command asks for "
                     f"{key}={ours['config'].get(key)!r}; use another --out"
                 )
-        return
+        return False
     if out.is_dir() and any(out.iterdir()):
         raise SweepMismatch(
             f"{out}: exists and is not a sweep directory (no {SWEEP}); use another --out"
         )
+    return True
+
+
+def _write_sweep_file(out: Path, cfg: SweepConfig) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    write_text(path, json.dumps(ours, indent=1) + "\n")
+    ours = {"schema_version": SCHEMA_VERSION, "config": asdict(cfg)}
+    write_text(out / SWEEP, json.dumps(ours, indent=1) + "\n")
 
 
 BACKENDS = ("local", "ray")
 STAGES = ("dataset", "vae", "ppo", "cem")
+
+
+RAY_CONNECT_TIMEOUT = "LEAPS_MJ_RAY_CONNECT_TIMEOUT"
+"""Environment variable: seconds to wait for a Ray cluster to answer (60 by default): Ray itself
+retries an address that does not answer forever."""
+
+
+def _join(ray, address: str, kwargs: dict[str, Any]) -> None:
+    """``ray.init(address=...)`` within the connection timeout, or one error.
+
+    Raises:
+        UserError: The address does not parse, nothing listens there, or what listens does not
+            answer as a Ray cluster within the timeout.
+    """
+    import socket
+    import threading
+
+    timeout = float(os.environ.get(RAY_CONNECT_TIMEOUT, "60"))
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise UserError(f"Ray cluster at {address!r}: expected HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as e:
+        reason = e.strerror or str(e) or type(e).__name__
+        raise UserError(f"Ray cluster at {address}: cannot connect ({reason})") from None
+    done, failed = threading.Event(), []
+
+    def init() -> None:  # in a thread of its own: a Ray that never answers is left behind
+        try:
+            ray.init(address=address, **kwargs)
+        except Exception as e:  # noqa: BLE001 - reported below, in the caller's thread
+            failed.append(e)
+        done.set()
+
+    threading.Thread(target=init, daemon=True).start()
+    if not done.wait(timeout):
+        raise UserError(f"Ray cluster at {address}: no answer as a Ray cluster in {timeout:g} s")
+    if failed:
+        raise UserError(f"Ray cluster at {address}: cannot join it ({failed[0]})") from None
 
 
 class _RayPool:
@@ -297,12 +365,7 @@ class _RayPool:
         if self._started:
             kwargs: dict[str, Any] = {"runtime_env": {"env_vars": env}, "log_to_driver": False}
             if address:
-                try:
-                    ray.init(address=address, **kwargs)
-                except ConnectionError as e:
-                    raise UserError(
-                        f"--address {address}: cannot join a Ray cluster ({e})"
-                    ) from None
+                _join(ray, address, kwargs)
             else:
                 ray.init(num_cpus=workers, include_dashboard=False, **kwargs)
         self._remote = ray.remote(num_cpus=1, max_retries=0)(run_unit)
@@ -376,7 +439,8 @@ def run_sweep(
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     t0 = time.perf_counter()
-    _check_sweep_file(out, cfg)
+    check_sweep_dir(out)
+    new = _check_sweep_file(out, cfg)
     results_path = out / RESULTS
     lines = read_results(results_path)
     ok = {r["unit"] for r in lines if r["status"] == "ok"}
@@ -394,6 +458,8 @@ def run_sweep(
 
     report()
     pool = _executor(backend, max(1, workers), address)
+    if new:  # once the backend is up: a sweep that could not start leaves nothing behind
+        _write_sweep_file(out, cfg)
     try:
         while True:
             blocked = {u.id for u in units if any(d in failed for d in u.deps)}

@@ -99,7 +99,8 @@ def final_poses(
                 width=0.004,
                 label=f"{label} ({len(f)})",
             )
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.05), ncol=2, fontsize=8)
+    if len(finals):
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.05), ncol=2, fontsize=8)
     ax.set_title(title)
     return _save(fig, path)
 

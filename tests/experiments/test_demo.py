@@ -47,17 +47,52 @@ def test_demo_on_a_tiny_budget(tmp_path, capsys):
         assert im.size[0] > 2 * im.size[1] * 0.8  # two arenas side by side
     with Image.open(out / "all_corners" / "cem.png") as im:
         im.verify()
-    # Again into the same folder, without videos: no file there is from the first run.
-    before = {n: (out / n / "best.prog").read_text() for n in SEARCHES}
-    assert main([*argv, "--seed", "1", "--no-video"]) == 0
-    assert json.loads((out / "demo.json").read_text())["config"]["seed"] == 1
-    assert any((out / n / "best.prog").read_text() != before[n] for n in SEARCHES)
-    for name in SEARCHES:
-        assert sorted(p.name for p in (out / name).iterdir()) == [
-            "best.prog",
-            "cem.png",
-            "result.json",
-        ]
+    # Again into the same folder: the finished searches are kept, nothing is searched again.
+    stamps = {n: (out / n / "result.json").stat().st_mtime_ns for n in SEARCHES}
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert all(
+        f"== {n}: finished by an earlier run of this demo, kept" in printed for n in SEARCHES
+    )
+    assert {n: (out / n / "result.json").stat().st_mtime_ns for n in SEARCHES} == stamps
+    again = json.loads((out / "demo.json").read_text())
+    assert [r["text"] for r in again["searches"]] == [r["text"] for r in doc["searches"]]
+    # An interrupted demo (a search's folder without its result) runs what is missing.
+    (out / "corner_1_0" / "result.json").unlink()
+    (out / "demo.json").unlink()
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "corner_1_0: finished by an earlier run" not in printed
+    assert (out / "corner_1_0" / "result.json").stat().st_mtime_ns > stamps["corner_1_0"]
+    assert (out / "demo.json").is_file()
+    # Another config into the same folder is refused before any work, and nothing changes.
+    assert main([*argv, "--seed", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "corner_0_0: holds a search made with fitness.seed=0" in err[0]
+    assert "this demo asks for fitness.seed=1; choose another --out" in err[0]
+    assert (out / "demo.json").is_file()
+
+
+def test_demo_checks_every_path_it_writes_before_any_work(tmp_path, capsys, monkeypatch):
+    import leaps_mj.experiments.demo as demo
+
+    def never(*args, **kwargs):
+        raise AssertionError("the demo searched before refusing")
+
+    monkeypatch.setattr(demo, "run_search", never)
+    out = tmp_path / "demo"
+    (out / "corner_0_0").parent.mkdir(parents=True)
+    (out / "corner_0_0").write_text("a file")
+    assert main(["demo", "--out", str(out), "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"{out / 'corner_0_0'}: is a file, where the demo writes a search's folder"
+    )
+    (out / "corner_0_0").unlink()
+    (out / "all_corners" / "best.prog").mkdir(parents=True)
+    assert main(["demo", "--out", str(out), "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"{out / 'all_corners' / 'best.prog'}: is a directory, where the demo writes a file"
+    )
 
 
 def test_the_demo_refines_as_search_does(tmp_path, monkeypatch):

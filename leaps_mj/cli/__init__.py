@@ -10,6 +10,7 @@ import sys
 from collections.abc import Callable
 from typing import NamedTuple
 
+import leaps_mj
 from leaps_mj.cli import experiments, models, programs, search
 from leaps_mj.cli.args import Parser, UsageError, join_negative_values
 from leaps_mj.cli.contract import EXIT_INTERRUPTED, EXIT_USAGE, boundary
@@ -84,6 +85,8 @@ def console() -> None:
     by the signal before multiprocessing's clean-up (its tracker then warns of leaked
     semaphores). Nothing is left to wait on by then: every pool's workers are ended on Ctrl-C
     (:mod:`leaps_mj.workers`)."""
+    if signal.getsignal(signal.SIGINT) is leaps_mj._interrupted_while_starting:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # the boundary takes it now
     status = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(status)

@@ -470,10 +470,12 @@ def _tune(args: argparse.Namespace) -> int:
     from leaps_mj.cli.progress import bar
     from leaps_mj.experiments.outputs import tune_header, tune_judge_command, write_tuned
     from leaps_mj.search.tune import TuneProgramConfig, default_fitness, tune_program
-    from leaps_mj.search.tuning import TuneConfig
+    from leaps_mj.search.tuning import TuneConfig, parameter_units
     from leaps_mj.viz.text import tune_lines
 
     program = read_program(args.file)
+    if parameter_units(program).size == 0:
+        raise UsageError(f"{args.file}: the program has no parameter to tune")
     out = Path(args.out)
     if out.exists():
         raise UsageError(f"leaps-mj tune: --out {out}: exists; choose another file")

@@ -17,6 +17,10 @@ from leaps_mj.dsl.tokens import HAS_PARAM, PARAM_HI, PARAM_LO
 from leaps_mj.search.fitness import Found
 from leaps_mj.search.pool import FitnessPool
 
+SEPARABLE_ABOVE = 100
+"""Parameters above which CMA-ES keeps a diagonal covariance (sep-CMA): the full matrix of a
+program with 100,000 numbers would take 75 GB. Found programs have a few dozen."""
+
 
 @dataclass(frozen=True)
 class TuneConfig:
@@ -86,6 +90,8 @@ def tune(
         "popsize": max(8, 4 + int(3 * math.log(x0.size))),
         "tolfun": 1e-6,
     }
+    if x0.size > SEPARABLE_ABOVE:
+        opts["CMA_diagonal"] = True
     es = cma.CMAEvolutionStrategy(np.clip(x0, 0.02, 0.98), cfg.sigma, opts)
     best = Found(found.program, found.z, pool.score([found.program], n)[0])
     while not es.stop() and pool.evaluations - start_evals < budget:

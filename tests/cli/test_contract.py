@@ -779,3 +779,26 @@ def test_scripts_refuse_bad_options_in_one_line(tmp_path, capsys, monkeypatch, s
     assert done.value.code == 2
     assert one_line_error(capsys).startswith(f"{script}: {says}")
     assert files_under(tmp_path) == set()
+
+
+@pytest.mark.parametrize("delay", [0.1, 0.25, 0.5])
+def test_ctrl_c_while_the_command_still_imports_is_one_line_and_130(delay):
+    """Python's own traceback used to answer a Ctrl-C in the first ~0.3 s, while leaps_mj.cli
+    imported; later ones were one line. (Before leaps_mj's first line runs, Python itself is
+    starting: a few hundredths of a second no package can reach.)"""
+    import signal
+    import time
+
+    command = str(Path(sys.executable).parent / "leaps-mj")
+    child = subprocess.Popen(
+        [command, "eval", str(SEEK), "--per-corner", "400"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a terminal has it
+    )
+    time.sleep(delay)
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 130, err
+    assert err.strip() in ("leaps-mj: interrupted", "leaps-mj eval: interrupted"), err

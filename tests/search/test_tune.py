@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from leaps_mj.cli import main
@@ -156,3 +157,34 @@ def test_goal_all_is_all_in_any_case(sketch, tmp_path):
     ):
         assert build_parser().parse_args(argv).goal == "all"
     assert build_parser().parse_args(["eval", str(sketch), "--goal", "1,1"]).goal == "1,1"
+
+
+def test_a_program_of_thousands_of_numbers_tunes_in_memory_that_grows_with_its_length():
+    """CMA-ES's full covariance grows with the square of the parameters: 100,000 of them (a 1 MB
+    program) asked numpy for 75 GB. Above SEPARABLE_ABOVE it keeps the diagonal only."""
+    import tracemalloc
+
+    from leaps_mj.search.fitness import Found, ProgramScore
+    from leaps_mj.search.tuning import SEPARABLE_ABOVE, TuneConfig, parameter_units, tune
+
+    class Pool:  # scores a program by how far its numbers are from 0.5 of their ranges
+        evaluations = 0
+
+        def score(self, programs, n=None):
+            self.evaluations += len(programs)
+            return [
+                ProgramScore(-float(np.abs(parameter_units(p) - 0.5).sum()), 0.0, 0.0)
+                for p in programs
+            ]
+
+    program = parse("MOVE 0.1\n" * 5000)
+    assert parameter_units(program).size == 5000 > SEPARABLE_ABOVE
+    tracemalloc.start()
+    best = tune(
+        Found(program, None, ProgramScore(-1e9, 0.0, 0.0)), Pool(), TuneConfig(evals=200), seed=0
+    )
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 250e6  # ~50 MB diagonal; the full 5000 x 5000 matrix (200 MB, and copies) ~630 MB
+    assert structure(best.program) == structure(program)
+    assert best.score.fitness > -1e9

@@ -50,12 +50,17 @@ def build_parser() -> argparse.ArgumentParser:
         "uses.",
         epilog="Bad input exits 2 with one line; Ctrl-C exits 130. 'leaps-mj COMMAND -h' for "
         "more; docs/cli.md for every option.",
+        track_given=True,
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (help_text, add, _) in COMMANDS.items():
         add(
             sub.add_parser(
-                name, help=help_text, description=help_text, renamed=RENAMED.get(name, {})
+                name,
+                help=help_text,
+                description=help_text,
+                renamed=RENAMED.get(name, {}),
+                track_given=True,
             )
         )
     return parser

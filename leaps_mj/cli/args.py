@@ -31,11 +31,16 @@ class Parser(argparse.ArgumentParser):
     through the same boundary as every other user error, instead of usage text and exit.
 
     ``renamed``: options that were renamed, old name -> new name; given under the old name,
-    the command is refused with one line naming the new one."""
+    the command is refused with one line naming the new one. ``track_given``: the namespace
+    parsed names the options given (:func:`given`)."""
 
-    def __init__(self, *args, renamed: dict[str, str] | None = None, **kwargs):
+    def __init__(
+        self, *args, renamed: dict[str, str] | None = None, track_given: bool = False, **kwargs
+    ):
         super().__init__(*args, **kwargs)
         self.renamed = dict(renamed or {})
+        self.track_given = track_given
+        self.seen: set[str] = set()  # the options given in the parse under way, by dest
 
     def error(self, message: str):  # type: ignore[override]
         raise UsageError(f"{self.prog}: {message}")
@@ -47,7 +52,16 @@ class Parser(argparse.ArgumentParser):
             old = arg.split("=", 1)[0]
             if old in self.renamed:
                 raise UsageError(f"{self.prog}: {old} is now {self.renamed[old]}")
-        return super().parse_known_args(args, namespace)
+        self.seen = set()
+        namespace, rest = super().parse_known_args(args, namespace)
+        if self.track_given:  # a command's parser reads into a namespace of its own, copied
+            given = getattr(namespace, GIVEN, frozenset())  # into this one
+            setattr(namespace, GIVEN, frozenset(given | self.seen))
+        return namespace, rest
+
+    def _get_values(self, action, arg_strings):  # each option met on the command line
+        self.seen.add(action.dest)
+        return super()._get_values(action, arg_strings)
 
     def _get_value(self, action, arg_string):  # each value given, before its type reads it
         # An empty path would read as the working directory ('' is Path('.')): train-vae
@@ -55,6 +69,23 @@ class Parser(argparse.ArgumentParser):
         if arg_string == "" and action.nargs != argparse.PARSER:  # PARSER: a command's words
             raise argparse.ArgumentError(action, "an empty value")
         return super()._get_value(action, arg_string)
+
+
+GIVEN = "given_options"
+"""The attribute of a parsed namespace holding the dests of the options given (see given)."""
+
+
+def given(args: argparse.Namespace, dest: str) -> bool:
+    """Whether option ``dest`` was given on the command line, whatever its value (a default
+    given explicitly counts: ``--mode cyclic`` is refused where ``--mode`` does not apply)."""
+    return dest in getattr(args, GIVEN, ())
+
+
+def refuse_given(args: argparse.Namespace, flags: Iterable[str], goes_with: str) -> None:
+    """Refuses the first of ``flags`` given: ``leaps-mj CMD: --OPT goes with GOES_WITH``."""
+    for flag in flags:
+        if given(args, flag.removeprefix("--").replace("-", "_")):
+            raise UsageError(f"leaps-mj {args.command}: {flag} goes with {goes_with}")
 
 
 # --- numbers ----------------------------------------------------------------------------------
@@ -285,10 +316,17 @@ def check_writable_dir(out: Path, error: type[Exception] = UsageError) -> None:
             probe = probe.parent
         if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
             raise error(f"{out}: cannot write there ({probe} is not a writable directory)")
+    except OSError as e:  # a name too long
+        raise error(f"{out}: cannot write there ({e.strerror})") from e
+    try:
         with tempfile.NamedTemporaryFile(dir=probe, prefix=".leaps-mj-probe-"):
             pass
-    except OSError as e:  # a name too long, a pseudo file system, a full inode table
-        raise error(f"{out}: cannot write there ({e.strerror})") from e
+    except OSError as e:  # a pseudo file system, a read-only mount, a full disk or inode table
+        where = "it" if probe == out else str(probe)
+        raise error(
+            f"{out}: cannot write there (making a file in {where} fails: {e.strerror}); choose "
+            "a folder on a disk you can write"
+        ) from e
 
 
 def check_out(out: Path, written: Iterable[str]) -> None:

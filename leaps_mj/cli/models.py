@@ -12,6 +12,7 @@ from leaps_mj.cli.args import (
     UsageError,
     check_writable_dir,
     float_in,
+    given,
     int_in,
     positive,
     seed_value,
@@ -82,6 +83,16 @@ def _dataset(args: argparse.Namespace) -> int:
     from leaps_mj.dsl.dataset import DatasetConfig, write_dataset
     from leaps_mj.dsl.sampler import SamplerConfig
 
+    if args.min_tokens > args.max_tokens:
+        low, high = (
+            f"--{dest.replace('_', '-')} {getattr(args, dest)}"
+            + ("" if given(args, dest) else " (the default)")
+            for dest in ("min_tokens", "max_tokens")
+        )
+        raise UsageError(
+            f"leaps-mj dataset: {low} is above {high}; the shortest program cannot be longer "
+            "than the longest"
+        )
     try:
         sampler = SamplerConfig(
             min_tokens=args.min_tokens, max_tokens=args.max_tokens, shape=args.shape
@@ -170,7 +181,11 @@ def _train_vae(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_writable_dir(out)  # a run directory, resumable
     if not Path(args.data).is_dir():
-        raise UsageError(f"leaps-mj train-vae: --data {args.data}: no such dataset directory")
+        what = "is a file, not a" if Path(args.data).exists() else "no such"
+        raise UsageError(
+            f"leaps-mj train-vae: --data {args.data}: {what} dataset directory (leaps-mj "
+            "dataset --out DIR makes one)"
+        )
     try:
         with _run_folder_kept_once_it_can_resume(out, CHECKPOINT):
             result = train(

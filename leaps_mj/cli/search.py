@@ -20,6 +20,7 @@ from leaps_mj.cli.args import (
     out_file,
     positive,
     read_program,
+    refuse_given,
     seed_value,
     workers_value,
 )
@@ -39,6 +40,13 @@ BASELINES = ("random", "hill-climb", "cem-prior", "ppo-neural")
 # search's options that shape CEM or what it decodes: refused with --from
 _CEM_ONLY = ("vae", "ppo", "no_ppo", "budget", "iterations", "population", "sigma", "restarts")
 _CEM_ONLY += ("no_while",)
+_REFINE_ONLY = ("--chains", "--programs", "--tune")
+"""search's options that shape the refinement: refused with --refine 0."""
+_PROGRAM_BASELINES = ("--vae", "--mode", "--budget", "--iterations", "--population", "--sigma")
+_PROGRAM_BASELINES += ("--restarts", "--tune-first", "--no-while", "--train-per-corner")
+_PROGRAM_BASELINES += ("--physics", "--workers", "--no-video")
+"""baseline's options that shape a program search: refused with ppo-neural."""
+_NEURAL_ONLY = ("--env-steps", "--policy")
 
 
 def add_cem_sizes(p: argparse.ArgumentParser) -> None:
@@ -147,7 +155,7 @@ def _add_search(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--chains",
         type=int_in(1, 16),
-        default=REFINE_CHAINS,
+        default=None,
         help=f"the first round's best structures each refined on (default {REFINE_CHAINS})",
     )
     p.add_argument(
@@ -170,7 +178,7 @@ def _add_search(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--tune",
         type=int_in(0, 100_000_000),
-        default=REFINE_TUNE,
+        default=None,
         metavar="EPISODES",
         help="program episodes a corner for tuning the two fittest refined programs on the "
         f"1,024 starts a corner they are chosen on (CMA-ES, success first; default "
@@ -193,6 +201,8 @@ def _add_baseline(p: argparse.ArgumentParser) -> None:
 
 
 def _search(args: argparse.Namespace) -> int:
+    if args.refine == 0:
+        refuse_given(args, _REFINE_ONLY, "the refinement (--refine 0 turns it off)")
     if args.from_program is not None:
         return _find(args, method="program", use_ppo=False)
     return _find(args, method="cem", use_ppo=not args.no_ppo)
@@ -200,7 +210,13 @@ def _search(args: argparse.Namespace) -> int:
 
 def _baseline(args: argparse.Namespace) -> int:
     if args.name == "ppo-neural":
+        refuse_given(
+            args, _PROGRAM_BASELINES, "the program baselines (random, hill-climb, cem-prior)"
+        )
+        if args.policy is not None:
+            refuse_given(args, ("--env-steps",), "training (--policy judges a trained policy)")
         return _neural_baseline(args)
+    refuse_given(args, _NEURAL_ONLY, "baseline ppo-neural")
     args.ppo, args.from_program = None, None
     return _find(args, method="cem" if args.name == "cem-prior" else args.name, use_ppo=False)
 
@@ -224,7 +240,8 @@ def _search_config(args: argparse.Namespace, method: str, from_program: str | No
         "restarts": args.restarts,
         "no_while": args.no_while or None,
     }
-    tune = getattr(args, "tune", REFINE_TUNE)
+    tune = getattr(args, "tune", None)  # baselines have no refinement to tune
+    tune = REFINE_TUNE if tune is None else tune
     try:
         fit = FitnessConfig(
             mode=args.mode,
@@ -236,7 +253,7 @@ def _search_config(args: argparse.Namespace, method: str, from_program: str | No
             fit = replace(fit, per_corner=args.train_per_corner)
         refine = RefineConfig(
             rounds=getattr(args, "refine", 0),  # baselines are compared with CEM at its budget
-            chains=getattr(args, "chains", REFINE_CHAINS),
+            chains=getattr(args, "chains", None) or REFINE_CHAINS,
             programs=_programs(args, method),
         )
         refine = replace(refine, choice_tuning=replace(refine.choice_tuning, evals=tune))

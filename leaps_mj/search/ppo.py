@@ -292,6 +292,7 @@ def load_meta_controller(path: str | Path | None, vae) -> MetaController:
     for p in (zip_path, card_path):
         if not p.is_file():
             raise CheckpointError(f"{p}: no such file (a meta-controller is a .zip and its card)")
+    check_sb3_zip(zip_path, "a meta-controller")  # before its card: a VAE has a card too
     card = read_card(card_path)
     check_fingerprint(card.get("vae", {}), vae, str(path))
     model = load_sb3_policy(zip_path, "a meta-controller")
@@ -344,27 +345,48 @@ class _Inert:
     step = zero_grad
 
 
+def check_sb3_zip(path: str | Path, what: str) -> None:
+    """Refuses, with a CheckpointError naming what is wrong, a file that is not a whole
+    stable-baselines3 save: not a zip, truncated, a CRC that fails, a leaps_mj checkpoint
+    (``torch.save``'s zip), a member missing, or weights that are not ``torch.save``'s."""
+    import zipfile
+
+    from leaps_mj.errors import CheckpointError
+    from leaps_mj.vae.checkpoint import check_zip, is_torch_zip
+
+    names = check_zip(path, what)
+    if is_torch_zip(names):
+        raise CheckpointError(f"{path}: a leaps_mj checkpoint (a VAE: search --vae), not {what}")
+    missing = [m for m in ("data", "policy.pth") if m not in names]
+    if missing:
+        raise CheckpointError(f"{path}: not {what} (no {missing[0]!r} in the archive)")
+    with zipfile.ZipFile(path) as z:
+        for name in (n for n in names if n.endswith(".pth")):
+            with z.open(name) as member:
+                head = member.read(4)
+            # what torch.save writes: a zip itself, or (before torch 1.6) a pickle
+            if not (head == b"PK\x03\x04" or head[:1] == b"\x80"):
+                raise CheckpointError(
+                    f"{path}: not {what} (its {name} is not torch weights: damaged, or not "
+                    "written by torch.save)"
+                )
+
+
 def load_sb3_policy(path: str | Path, what: str):
     """A stable-baselines3 PPO from its .zip for acting (``predict``), refused with a
-    CheckpointError when the file is not one (random bytes, truncated, another archive, a
-    missing member). Its optimizer is a stand-in that takes the saved state and does nothing:
+    CheckpointError when the file is not one (:func:`check_sb3_zip`, or weights that do not
+    load). Its optimizer is a stand-in that takes the saved state and does nothing:
     building torch's Adam imports ``torch._dynamo`` (1.3 s of a search's start), and a policy
     that only acts never steps it (``train-ppo --resume`` loads its checkpoint as SB3 does)."""
+    import pickle
+    import zipfile
+
     from stable_baselines3 import PPO
     from stable_baselines3.common.save_util import load_from_zip_file
 
     from leaps_mj.errors import CheckpointError
-    from leaps_mj.vae.checkpoint import check_zip
 
-    path = check_zip(path, what)
-    import zipfile
-
-    with zipfile.ZipFile(path) as z:
-        missing = [m for m in ("data", "policy.pth") if m not in z.namelist()]
-    if missing:
-        raise CheckpointError(f"{path}: not {what} (no {missing[0]!r} in the archive)")
-    import pickle
-
+    check_sb3_zip(path, what)
     try:
         data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
         kwargs = dict((data or {}).get("policy_kwargs") or {}) | {"optimizer_class": _Inert}
@@ -380,6 +402,8 @@ def load_sb3_policy(path: str | Path, what: str):
         zipfile.BadZipFile,
     ) as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        if first.startswith("Weights only load failed"):  # torch's advice is not for this file
+            first = "its weights hold more than tensors, or are damaged"
         raise CheckpointError(f"{path}: not {what} ({first})") from None
 
 

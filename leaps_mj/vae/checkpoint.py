@@ -43,28 +43,48 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def check_zip(path: str | Path, what: str) -> Path:
-    """Checks that ``path`` is a whole zip archive (torch and stable-baselines3 both save one).
+def check_zip(path: str | Path, what: str) -> list[str]:
+    """Checks that ``path`` is a whole zip archive (torch and stable-baselines3 both save one)
+    and returns its members' names.
 
     Raises:
-        CheckpointError: no such file, a directory, not a zip archive (random bytes, JSON, a
-            truncated file: the archive's index sits at its end), or a member whose CRC fails.
+        CheckpointError: no such file, a directory, not a zip archive (random bytes, JSON), a
+            truncated one (the archive's index sits at its end: a file cut short either has none
+            or ends in the index of a zip stored inside it), or a member whose CRC fails.
     """
     path = Path(path)
     if path.is_dir():
         raise CheckpointError(f"{path}: is a directory, not {what}")
     if not path.exists():
         raise CheckpointError(f"{path}: no such file ({what})")
+    truncated = f"{path}: not {what} (a truncated or damaged zip archive)"
     try:
         if not zipfile.is_zipfile(path):
             raise CheckpointError(f"{path}: not {what} (truncated, or not a zip archive)")
         with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+            # zipfile reads members at offsets past "data before the archive" when the index
+            # found is not the file's: the first member of a whole archive starts at byte 0
+            if not infos or min(i.header_offset for i in infos) > 0:
+                raise CheckpointError(truncated)
             damaged = z.testzip()
     except (OSError, zipfile.BadZipFile, EOFError) as e:
         raise CheckpointError(f"{path}: not {what} (unreadable archive: {e})") from None
     if damaged is not None:
-        raise CheckpointError(f"{path}: damaged {what} (member {damaged} fails its CRC)")
-    return path
+        raise CheckpointError(
+            f"{path}: not {what} (a damaged zip archive: member {damaged} fails its CRC check)"
+        )
+    return [i.filename for i in infos]
+
+
+def is_sb3_zip(names: list[str]) -> bool:
+    """Whether a zip's members are a stable-baselines3 save's (``data`` and ``policy.pth``)."""
+    return "data" in names and "policy.pth" in names
+
+
+def is_torch_zip(names: list[str]) -> bool:
+    """Whether a zip's members are ``torch.save``'s (``NAME/data.pkl`` and the tensors)."""
+    return any(n.count("/") == 1 and n.endswith("/data.pkl") for n in names)
 
 
 def require_keys(data: Any, keys: tuple[str, ...], where: str) -> None:
@@ -83,7 +103,17 @@ def load_checkpoint(path: str | Path, keys: tuple[str, ...] = ()) -> dict[str, A
         CheckpointError: not a leaps_mj checkpoint, truncated, a missing key, or a vocabulary
             that differs from this code's (CheckpointMismatch, naming the field).
     """
-    path = check_zip(path, "a leaps_mj checkpoint")
+    path = Path(path)
+    names = check_zip(path, "a leaps_mj checkpoint")
+    if is_sb3_zip(names):
+        raise CheckpointError(
+            f"{path}: a stable-baselines3 policy, not a leaps_mj checkpoint (a VAE's .pt); "
+            "policies go to search --ppo and baseline --policy"
+        )
+    if not is_torch_zip(names):
+        raise CheckpointError(
+            f"{path}: not a leaps_mj checkpoint (a zip archive, but not one torch.save wrote)"
+        )
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile) as e:

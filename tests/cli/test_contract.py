@@ -279,6 +279,59 @@ def test_strict_parser_messages(tmp_path, capsys, text, message):
 # --- values and options -----------------------------------------------------------------------
 
 
+_BASE = ["--goal", "1,1", "--out", "o"]
+_PROGRAM_BASELINES = "goes with the program baselines (random, hill-climb, cem-prior)"
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["baseline", "random", *_BASE, "--policy", "p.zip"], "--policy goes with baseline ppo"),
+        (["baseline", "hill-climb", *_BASE, "--env-steps", "100"], "--env-steps goes with base"),
+        (["baseline", "cem-prior", *_BASE, "--policy", "p.zip"], "--policy goes with baseline p"),
+        (["baseline", "ppo-neural", *_BASE, "--budget", "100"], f"--budget {_PROGRAM_BASELINES}"),
+        (["baseline", "ppo-neural", *_BASE, "--iterations", "3"], "--iterations goes with the"),
+        (["baseline", "ppo-neural", *_BASE, "--mode", "cyclic"], "--mode goes with the program"),
+        (["baseline", "ppo-neural", *_BASE, "--vae", "v.pt"], "--vae goes with the program"),
+        (["baseline", "ppo-neural", *_BASE, "--no-video"], "--no-video goes with the program"),
+        (["baseline", "ppo-neural", *_BASE, "--workers", "1"], "--workers goes with the program"),
+        (
+            ["baseline", "ppo-neural", *_BASE, "--policy", str(SEEK), "--env-steps", "100"],
+            "--env-steps goes with training (--policy judges a trained policy)",
+        ),
+        (["search", *_BASE, "--refine", "0", "--chains", "3"], "--chains goes with the refinement"),
+        (["search", *_BASE, "--refine", "0", "--programs", "3"], "--programs goes with the refi"),
+        (["search", *_BASE, "--refine", "0", "--tune", "5"], "--tune goes with the refinement"),
+        (["search", *_BASE, "--refine", "0", "--tune", "200000"], "--tune goes with the refine"),
+    ],
+)
+def test_an_option_that_does_not_apply_is_refused_naming_what_it_goes_with(
+    tmp_path, capsys, monkeypatch, argv, says
+):
+    """Each was silently ignored: a user who asked for it would not learn it did nothing."""
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    line = one_line_error(capsys)
+    assert line.startswith(f"leaps-mj {argv[0]}: ") and says in line, line
+    assert files_under(tmp_path) == set()
+
+
+def test_the_refinement_options_are_taken_when_it_runs(monkeypatch):
+    """--chains and --tune default to None so that one given can be told from one not given;
+    the search still gets the defaults."""
+    from leaps_mj.cli.search import REFINE_CHAINS, REFINE_TUNE, _search_config
+
+    args, _ = cli.build_parser().parse_known_args(["search", *_BASE])
+    cfg = _search_config(args, "cem")
+    assert cfg.refine.chains == REFINE_CHAINS
+    assert cfg.refine.choice_tuning.evals == REFINE_TUNE
+    args, _ = cli.build_parser().parse_known_args(
+        ["search", *_BASE, "--chains", "3", "--tune", "0"]
+    )
+    cfg = _search_config(args, "cem")
+    assert cfg.refine.chains == 3 and cfg.refine.choice_tuning.evals == 0
+
+
 @pytest.mark.parametrize(
     "argv, option",
     [
@@ -387,6 +440,30 @@ def test_dataset_refuses_a_negative_seed_and_leaves_no_directory(tmp_path, capsy
     assert not out.exists()
 
 
+def test_dataset_token_bounds_that_cross_name_both_options(tmp_path, capsys):
+    out = tmp_path / "d"
+    assert main(["dataset", "--out", str(out), "--max-tokens", "1"]) == 2
+    assert one_line_error(capsys) == (
+        "leaps-mj dataset: --min-tokens 10 (the default) is above --max-tokens 1; the shortest "
+        "program cannot be longer than the longest"
+    )
+    assert main(["dataset", "--out", str(out), "--max-tokens", "5", "--min-tokens", "6"]) == 2
+    assert "--min-tokens 6 is above --max-tokens 5;" in one_line_error(capsys)
+    assert not out.exists()
+
+
+def test_train_vae_names_a_file_given_as_its_dataset(tmp_path, capsys):
+    (tmp_path / "f.txt").write_text("MOVE 0.1\n")
+    for data, says in (("f.txt", "is a file, not a"), ("none", "no such")):
+        argv = ["train-vae", "--data", str(tmp_path / data), "--out", str(tmp_path / "r")]
+        assert main(argv) == 2
+        assert one_line_error(capsys) == (
+            f"leaps-mj train-vae: --data {tmp_path / data}: {says} dataset directory (leaps-mj "
+            "dataset --out DIR makes one)"
+        )
+    assert files_under(tmp_path) == {"f.txt"}
+
+
 # --- run: poses, outputs --------------------------------------------------------------------
 
 
@@ -445,6 +522,11 @@ def test_output_paths_the_system_cannot_take_are_refused_before_any_work(tmp_pat
     ]
     if Path("/proc/self").is_dir():  # Linux: root may write there by permission, yet cannot
         cases.append((["run", str(SEEK), "--rrd", "/proc/a.rrd"], "/proc: cannot write there"))
+        # as root, by making a file there; as anyone else, by its permissions
+        why = "making a file in /proc fails: " if os.access("/proc", os.W_OK) else "/proc is not a"
+        cases.append(
+            (["search", "--goal", "all", "--out", "/proc/x"], f"/proc/x: cannot write there ({why}")
+        )
     for argv, why in cases:
         assert main(argv) == 2, argv
         assert why in one_line_error(capsys)
@@ -588,7 +670,16 @@ def _bad_checkpoints(tmp_path: Path) -> dict[str, tuple[Path, str]]:
     other_zip = tmp_path / "other.pt"
     with zipfile.ZipFile(other_zip, "w") as z:
         z.writestr("hello.txt", "hi")
-    cases["other zip"] = (other_zip, "not a leaps_mj checkpoint")
+    cases["other zip"] = (other_zip, "not a leaps_mj checkpoint (a zip archive, but not one torch")
+    from leaps_mj.search.neural import shipped_neural_path
+
+    cases["a policy"] = (
+        shipped_neural_path(),  # torch's words were "file in archive is not in a subdirectory"
+        "a stable-baselines3 policy, not a leaps_mj checkpoint (a VAE's .pt); policies go to",
+    )
+    flipped = bytearray(good)
+    flipped[2000] ^= 0xFF  # inside data.pkl, the first member
+    cases["crc"] = (make("crc.pt", bytes(flipped)), "fails its CRC check")
     import torch
 
     data = torch.load(shipped_weights_path(), weights_only=True)
@@ -688,18 +779,45 @@ def test_resumed_metrics_have_each_epoch_once(data, tmp_path):
 
 
 def test_bad_meta_controller_and_policy_files(tmp_path, capsys):
+    from leaps_mj.search.neural import shipped_neural_path
+    from leaps_mj.search.ppo import shipped_meta_controller_path
+
     junk = tmp_path / "junk.zip"
     junk.write_bytes(os.urandom(3000))
     (tmp_path / "junk.json").write_text("{not json")
-    assert main(["search", "--goal", "1,1", "--out", str(tmp_path / "o"), "--ppo", str(junk)]) == 2
+    search = ["search", "--goal", "1,1", "--out", str(tmp_path / "o"), "--ppo"]
+    assert main([*search, str(junk)]) == 2  # the policy is read first: a VAE has a card too
+    assert f"{junk}: not a meta-controller (truncated, or not a zip" in one_line_error(capsys)
+    mc = tmp_path / "mc.zip"
+    mc.write_bytes(shipped_meta_controller_path().read_bytes())
+    (tmp_path / "mc.json").write_text("{not json")
+    assert main([*search, str(mc)]) == 2
     assert "not a meta-controller card" in one_line_error(capsys)
-    (tmp_path / "junk.json").write_text(json.dumps({"config": {}}))
-    assert main(["search", "--goal", "1,1", "--out", str(tmp_path / "o"), "--ppo", str(junk)]) == 2
+    (tmp_path / "mc.json").write_text(json.dumps({"config": {}}))
+    assert main([*search, str(mc)]) == 2
     assert "missing key 'vae'" in one_line_error(capsys)
+    assert main([*search, str(shipped_weights_path())]) == 2
+    assert one_line_error(capsys) == (
+        f"leaps-mj search: --ppo: {shipped_weights_path()}: a leaps_mj checkpoint (a VAE: search "
+        "--vae), not a meta-controller"
+    )
     argv = ["baseline", "ppo-neural", "--goal", "1,1", "--out", str(tmp_path / "o")]
     assert main([*argv, "--policy", str(junk)]) == 2
     assert "not a stable-baselines3 PPO policy" in one_line_error(capsys)
-    from leaps_mj.search.ppo import shipped_meta_controller_path
+
+    # cut in half, it ends in the index of the torch zip inside it: not "no 'data' in it"
+    half = tmp_path / "half.zip"
+    whole = shipped_neural_path().read_bytes()
+    half.write_bytes(whole[: len(whole) // 2])
+    assert main([*argv, "--policy", str(half)]) == 2
+    assert one_line_error(capsys) == (
+        f"{half}: not a stable-baselines3 PPO policy (a truncated or damaged zip archive)"
+    )
+    assert main([*argv, "--policy", str(shipped_weights_path())]) == 2
+    assert one_line_error(capsys) == (
+        f"{shipped_weights_path()}: a leaps_mj checkpoint (a VAE: search --vae), not a "
+        "stable-baselines3 PPO policy"
+    )
 
     # A real PPO, for the wrong environment: the latent-space meta-controller.
     assert main([*argv, "--policy", str(shipped_meta_controller_path())]) == 2
@@ -729,10 +847,29 @@ def test_a_rezipped_policy_with_bad_weights_is_named(tmp_path, capsys):
             dst.writestr(name, b"garbage" if name == "policy.pth" else src.read(name))
     (tmp_path / "m.json").write_bytes(good.with_suffix(".json").read_bytes())
     assert main(["search", "--goal", "1,1", "--out", str(tmp_path / "o"), "--ppo", str(bad)]) == 2
-    assert f"{bad}: not a meta-controller" in one_line_error(capsys)
+    assert one_line_error(capsys) == (
+        f"leaps-mj search: --ppo: {bad}: not a meta-controller (its policy.pth is not torch "
+        "weights: damaged, or not written by torch.save)"
+    )
     argv = ["baseline", "ppo-neural", "--goal", "1,1", "--out", str(tmp_path / "o")]
     assert main([*argv, "--policy", str(bad)]) == 2
-    assert "not a stable-baselines3 PPO policy" in one_line_error(capsys)
+    assert "not a stable-baselines3 PPO policy (its policy.pth is not" in one_line_error(capsys)
+    # torch weights holding more than tensors: torch's refusal came with its advice to load
+    # the file with weights_only=False ("arbitrary code execution")
+    import io
+
+    import torch
+
+    weights = io.BytesIO()
+    torch.save({"w": torch.zeros(1), "odd": zipfile.ZipInfo("x")}, weights)
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for name in src.namelist():
+            dst.writestr(name, weights.getvalue() if name == "policy.pth" else src.read(name))
+    assert main([*argv, "--policy", str(bad)]) == 2
+    assert one_line_error(capsys) == (
+        f"{bad}: not a stable-baselines3 PPO policy (its weights hold more than tensors, or are "
+        "damaged)"
+    )
 
 
 def test_a_folder_in_the_way_of_a_later_episodes_video(tmp_path, capsys, monkeypatch):

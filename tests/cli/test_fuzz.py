@@ -175,6 +175,9 @@ SEARCH_OPTIONS = {
     "--vae": ["missing.pt", "p.prog"],
     "--ppo": ["missing.zip", "p.prog"],
 }
+REFINE_OPTIONS = {"--refine": ["0", "0", "2"], "--chains": ["1", "3"], "--tune": ["0", "5"]}
+REFINE_OPTIONS |= {"--programs": ["1", "3"]}
+REFINE_ONLY = ("--chains", "--tune", "--programs")
 
 
 @fuzz(60)
@@ -194,10 +197,21 @@ def test_argument_soup_eval(extra):
         assert_contract(*call(["eval", "p.prog", *extra]), d, {"p.prog"})
 
 
-@fuzz(40)
-@given(st.sampled_from(["search", "baseline random", "baseline hill-climb"]), soup(SEARCH_OPTIONS))
+def refinement_off_with_its_options(command: str, extra: list[str]) -> bool:
+    """Whether ``search`` is given --refine 0 (its last --refine) and an option of the
+    refinement: a command that must be refused."""
+    refine = [extra[i + 1] for i, a in enumerate(extra[:-1]) if a == "--refine"]
+    return command == "search" and refine[-1:] == ["0"] and bool(set(REFINE_ONLY) & set(extra))
+
+
+@fuzz(60)
+@given(
+    st.sampled_from(["search", "baseline random", "baseline hill-climb"]),
+    soup(SEARCH_OPTIONS | REFINE_OPTIONS),
+)
 def test_argument_soup_search(monkeypatch, command, extra):
-    """Arguments that pass every check reach the search, which is replaced by a sentinel."""
+    """Arguments that pass every check reach the search, which is replaced by a sentinel; none
+    that does not apply passes."""
     import leaps_mj.search.search as search
 
     def accepted(*args, **kwargs):
@@ -210,8 +224,29 @@ def test_argument_soup_search(monkeypatch, command, extra):
             code, err = call([*command.split(), "--out", "out", "--goal", "1,1", *extra])
         except Accepted:
             assert {p.name for p in d.iterdir()} == {"p.prog"}  # nothing written before work
+            assert not refinement_off_with_its_options(command, extra), extra
             return
         assert_contract(code, err, d, {"p.prog"})
+
+
+@fuzz(30)
+@given(st.sampled_from(["0", "0", "3"]), soup({k: REFINE_OPTIONS[k] for k in REFINE_ONLY}))
+def test_argument_soup_refinement(monkeypatch, rounds, more):
+    """--refine 0 turns the refinement off: each of its options given beside it is refused."""
+    import leaps_mj.search.search as search
+
+    def accepted(*args, **kwargs):
+        raise Accepted
+
+    monkeypatch.setattr(search, "run_search", accepted)
+    extra = ["--refine", rounds, *more]
+    with scratch() as d:
+        try:
+            code, err = call(["search", "--out", "out", "--goal", "1,1", *extra])
+        except Accepted:
+            assert not refinement_off_with_its_options("search", extra), extra
+            return
+        assert_contract(code, err, d, set())
 
 
 # --- checkpoints -----------------------------------------------------------------------------
@@ -274,3 +309,74 @@ def test_damaged_meta_controllers(monkeypatch, data):
         except Accepted:  # a change the loader does not read
             return
         assert_contract(code, err, d, {"m.zip", "m.json"})
+
+
+NEURAL = Path(__file__).resolve().parents[2] / "leaps_mj" / "weights" / "ppo_neural.zip"
+TORCH_WORDS = ("weights_only", "arbitrary code", "inline_container", "miniz", "PytorchStreamReader")
+"""What torch says of a damaged file, in words meant for someone calling torch.load."""
+
+
+@fuzz(40)
+@given(damaged(NEURAL.read_bytes()))
+def test_damaged_neural_policies(monkeypatch, data):
+    import leaps_mj.search.neural as neural
+
+    def accepted(*args, **kwargs):
+        raise Accepted
+
+    monkeypatch.setattr(neural, "evaluate_policy", accepted)
+    with scratch() as d:
+        (d / "p.zip").write_bytes(data)
+        try:
+            code, err = call(
+                ["baseline", "ppo-neural", "--goal", "1,1", "--out", "o", "--policy", "p.zip"]
+            )
+        except Accepted:  # a change the loader does not read
+            return
+        assert_contract(code, err, d, {"p.zip"})
+        assert not any(words in err for words in TORCH_WORDS), err
+
+
+@fuzz(20)
+@given(damaged(NEURAL.read_bytes()))
+def test_a_damaged_policy_given_as_a_vae_is_named_as_what_it_is(dataset, data):
+    with scratch() as d:
+        (d / "v.pt").write_bytes(data)
+        argv = ["eval-vae", "v.pt", "--data", str(dataset), "--limit", "1", "--prior-samples", "1"]
+        code, err = call(argv)
+        assert code == 2
+        assert_contract(code, err, d, {"v.pt"})
+        assert not any(words in err for words in TORCH_WORDS), err
+
+
+NEURAL_OPTIONS = {"--env-steps": ["1", "64"], "--policy": [str(NEURAL)], "--seed": ["0", "3"]}
+NEURAL_OPTIONS |= {"--heldout-per-corner": ["0", "2"], "--goal": ["all", "1,1"]}
+PROGRAM_ONLY = {k: v for k, v in SEARCH_OPTIONS.items() if k not in ("--goal", "--seed", "--ppo")}
+PROGRAM_ONLY.pop("--heldout-per-corner")
+
+
+@fuzz(40)
+@given(soup({**NEURAL_OPTIONS, **PROGRAM_ONLY}))
+def test_argument_soup_neural_baseline(monkeypatch, extra):
+    """ppo-neural refuses every program-search option it is given, whatever its value, and
+    --env-steps beside --policy; what passes reaches the training or the judging."""
+    import leaps_mj.search.neural as neural
+
+    def accepted(*args, **kwargs):
+        raise Accepted
+
+    monkeypatch.setattr(neural, "train_neural", accepted)
+    monkeypatch.setattr(neural, "evaluate_policy", accepted)
+    with scratch() as d:
+        try:
+            code, err = call(["baseline", "ppo-neural", "--out", "out", "--goal", "1,1", *extra])
+        except Accepted:
+            code, err = 0, ""
+        assert_contract(code, err, d, set())
+        misplaced = [a for a in extra if a in PROGRAM_ONLY]
+        if "--policy" in extra and "--env-steps" in extra:
+            misplaced.append("--env-steps")
+        if code == 0:
+            assert not misplaced, extra
+        elif misplaced and "goes with" in err:
+            assert err.split(": ")[1].split(" goes with")[0] in misplaced, err

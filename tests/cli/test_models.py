@@ -27,7 +27,7 @@ def test_dataset_command_is_reproducible(data, tmp_path, capsys) -> None:
         assert (data / name).read_bytes() == (tmp_path / "again" / name).read_bytes()
     assert len((data / "train.txt").read_text().splitlines()) == 54
     assert main(["dataset", "--n", "5", "--min-tokens", "90", "--out", str(tmp_path)]) == 2
-    assert "min_tokens" in capsys.readouterr().err
+    assert "--min-tokens 90 is above --max-tokens 64 (the default);" in capsys.readouterr().err
 
 
 def test_train_resume_and_eval_commands(data, tmp_path, capsys) -> None:

@@ -85,11 +85,23 @@
       <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001"/>
       <geom name="agent" type="sphere" size="0.02" rgba="0.15 0.35 0.85 1"/>
       <site name="heading" type="box" pos="0.012 0 0.021" size="0.01 0.003 0.001" rgba="1 1 1 1"/>
+      <!-- The probes' rays (BLOCKED_AHEAD, BLOCKED_LEFT, BLOCKED_RIGHT): each site sits at the
+           agent's centre, at the walls' mid-height (the floor is never hit), its z axis along
+           the ray in the plane: the heading, and the heading turned by the side angle to each
+           side. leaps_mj reads the angles from here. Invisible: the videos draw the rays. -->
+      <site name="probe_ahead" zaxis="1 0 0" size="0.001" rgba="0 0 0 0"/>
+      <site name="probe_left" zaxis="0.866025403784439 0.5 0" size="0.001" rgba="0 0 0 0"/>
+      <site name="probe_right" zaxis="0.866025403784439 -0.5 0" size="0.001" rgba="0 0 0 0"/>
     </body>
   </worldbody>
 
   <sensor>
     <contact name="touch_obstacle" geom1="agent" body2="obstacles" data="found"/>
     <contact name="touch_wall" geom1="agent" body2="walls" data="found"/>
+    <!-- Distance along each probe's ray to the first geom surface, -1 when it hits none; the
+         agent's own geom is left out (a rangefinder ignores its site's body). No cutoff. -->
+    <rangefinder name="ray_ahead" site="probe_ahead"/>
+    <rangefinder name="ray_left" site="probe_left"/>
+    <rangefinder name="ray_right" site="probe_right"/>
   </sensor>
 </mujoco>

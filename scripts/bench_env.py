@@ -11,7 +11,11 @@ Prints, measured in one run:
     faster), and how many of them end differently (none expected); then the same episodes in
     the compiled loop a search runs them in (``leaps_mj.sim.compiled``), its ratio to MuJoCo
     and to the Python loop, and how many of its returns differ from the Python loop's at all
-    (none expected: they agree to the bit).
+    (none expected: they agree to the bit);
+  - what the probes' rangefinders cost a primitive: the same recorded mj_step calls replayed on
+    the arena with and without its three rangefinders (a ratio), and the time of one reading of
+    the three at a pose the physics has not computed yet (``ArenaEnv.probe_readings``), as a
+    share of a primitive's time.
 
 Usage: .venv/bin/python scripts/bench_env.py [--episodes 100] [--rounds 5] [--json]
 """
@@ -32,6 +36,7 @@ from leaps_mj.dsl.ast import Action, Cond, If, Program, While
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.tokens import Tok
 from leaps_mj.sim import compiled, primitives
+from leaps_mj.sim.arena import PROBE_SENSORS, load_spec
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.kinematic import KinematicWorld
 
@@ -195,6 +200,51 @@ def bench_kinematic(episodes: int, seed: int, mode: str, rounds: int) -> dict[st
     }
 
 
+def bench_sensors(episodes: int, seed: int, rounds: int) -> dict[str, float]:
+    """The programs' cyclic episodes' mj_step calls replayed on the arena as it ships and with
+    its rangefinders taken out, alternated, each keeping its best; and the probes' reading."""
+    cfg = InterpreterConfig(mode="cyclic")
+    env = ArenaEnv(obs_mode="vector")
+    spec = load_spec()
+    for name in PROBE_SENSORS:
+        spec.delete(spec.sensor(name))
+    bare_model = spec.compile()
+    recorder = CallRecorder(env.model)
+    real, primitives._mj_step = primitives._mj_step, recorder
+    try:
+        prims = sum(run_episodes(env, p, episodes, seed, cfg)[1] for _, p in programs())
+    finally:
+        primitives._mj_step = real
+    with_rays = without = np.inf
+    for _ in range(rounds):
+        with_rays = min(with_rays, replay_seconds(env.model, recorder.calls))
+        without = min(without, replay_seconds(bare_model, recorder.calls))
+    # a reading at a pose moved since the last step (as after each primitive's last substep)
+    poses = np.random.default_rng(seed).uniform((0.05, 0.05, -3.0), (0.35, 0.95, 3.0), (2000, 3))
+    reading = np.inf
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for pose in poses:
+            env.data.qpos[:] = pose
+            env._sensors_current = False
+            env.probe_readings()
+        t1 = time.perf_counter()
+        for pose in poses:  # the same loop without the reading, taken off
+            env.data.qpos[:] = pose
+            env._sensors_current = False
+        reading = min(reading, (t1 - t0) - (time.perf_counter() - t1))
+    us_primitive = 1e6 * with_rays / prims
+    us_reading = 1e6 * reading / len(poses)
+    return {
+        "primitives": prims,
+        "mj_step_seconds": with_rays,
+        "mj_step_seconds_without_rangefinders": without,
+        "mj_step_ratio_to_without": with_rays / without,
+        "us_per_reading_of_three": us_reading,
+        "reading_share_of_a_primitive": us_reading / us_primitive,
+    }
+
+
 def bench_steps(steps: int, seed: int, rounds: int) -> dict[str, float]:
     env = ArenaEnv(obs_mode="grid")
     rng = np.random.default_rng(seed)
@@ -228,6 +278,7 @@ def main() -> int:
         "program_execution_cyclic": bench_programs(args.episodes, args.seed, "cyclic", args.rounds),
         "env_step_grid": bench_steps(args.steps, args.seed, args.rounds),
         "kinematic_cyclic": bench_kinematic(args.episodes, args.seed, "cyclic", args.rounds),
+        "rangefinders": bench_sensors(args.episodes, args.seed, args.rounds),
     }
     if args.json:
         print(json.dumps(result, indent=2))
@@ -253,6 +304,12 @@ def main() -> int:
         f"({1 / r['compiled_ratio_to_mujoco']:.0f}x faster), to the Python loop "
         f"{r['compiled_ratio_to_kinematic']:.3f} ({1 / r['compiled_ratio_to_kinematic']:.0f}x); "
         f"returns differing from it: {r['compiled_returns_differing']}"
+    )
+    r = result["rangefinders"]
+    print(
+        f"{'rangefinders':28s} mj_step with them {r['mj_step_ratio_to_without']:.3f} of without; "
+        f"one reading of the three {r['us_per_reading_of_three']:.2f} us "
+        f"({100 * r['reading_share_of_a_primitive']:.1f}% of a primitive's mj_step time)"
     )
     return 0
 

@@ -150,7 +150,7 @@ def bench_env_table(docs: list[dict]) -> list[str]:
     """``scripts/bench_env.py --json``: program execution, env.step, and the search's physics."""
     (doc,) = docs
     once, cyclic = doc["program_execution_once"], doc["program_execution_cyclic"]
-    grid, kin = doc["env_step_grid"], doc["kinematic_cyclic"]
+    grid, kin, rays = doc["env_step_grid"], doc["kinematic_cyclic"], doc["rangefinders"]
     rows = [
         [
             "program execution on MuJoCo, once mode",
@@ -177,6 +177,14 @@ def bench_env_table(docs: list[dict]) -> list[str]:
             f"{kin['compiled_ratio_to_mujoco']:.4f} of MuJoCo, "
             f"{kin['compiled_ratio_to_kinematic']:.3f} of the Python loop",
             f"{kin['compiled_returns_differing']} returns",
+        ],
+        [
+            "`mj_step` with the probes' three rangefinders",
+            "-",
+            f"{rays['mj_step_ratio_to_without']:.3f} of without them; a reading of the three "
+            f"{rays['us_per_reading_of_three']:.1f} us, "
+            f"{100 * rays['reading_share_of_a_primitive']:.0f}% of a primitive's `mj_step`",
+            "-",
         ],
     ]
     head = ["what runs", "primitives/s", "time ratio", "differing from the reference"]

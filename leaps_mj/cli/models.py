@@ -229,7 +229,8 @@ def _eval_vae(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     model, path = load_vae_arg(args.checkpoint)
-    programs = read_split(args.data, args.split, model.config.max_tokens)[: args.limit]
+    limits = (model.config.max_tokens, model.config.vocab_size)
+    programs = read_split(args.data, args.split, *limits)[: args.limit]
     metrics = evaluate(
         model, programs, rng=np.random.default_rng(args.seed), prior_samples=args.prior_samples
     )

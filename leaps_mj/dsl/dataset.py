@@ -29,7 +29,7 @@ from leaps_mj.dsl.ast import Program, depth
 from leaps_mj.dsl.parser import ParseError, parse
 from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-from leaps_mj.dsl.tokens import VOCAB_VERSION, Tok
+from leaps_mj.dsl.tokens import MODEL_TOKENS, VOCAB_VERSION, Tok
 from leaps_mj.errors import DatasetError
 
 SCHEMA_VERSION = 1
@@ -129,7 +129,11 @@ def program_stats(programs: list[Program]) -> dict:
         "length_histogram": {str(k): lengths[k] for k in sorted(lengths)},
         "depth_histogram": {str(k): depths[k] for k in sorted(depths)},
         "nested_fraction": round(sum(v for k, v in depths.items() if k >= 2) / n, 4),
-        "token_frequencies": {t.name: tokens[t.name] for t in Tok if t not in (Tok.PAD, Tok.EOS)},
+        "token_frequencies": {  # the probes when there are any (the VAE's tokens always)
+            t.name: tokens[t.name]
+            for t in Tok
+            if t not in (Tok.PAD, Tok.EOS) and (t in MODEL_TOKENS or tokens[t.name])
+        },
         "tokens": sum(tokens.values()),
     }
 
@@ -201,13 +205,18 @@ def is_dataset_dir(path: Path) -> bool:
 
 
 def read_split(
-    data_dir: str | Path, split_name: str, max_tokens: int | None = None
+    data_dir: str | Path,
+    split_name: str,
+    max_tokens: int | None = None,
+    vocab_size: int | None = None,
 ) -> list[Program]:
-    """Reads one split; with ``max_tokens``, a longer program is refused (a model reads no more).
+    """Reads one split; with ``max_tokens``, a longer program is refused (a model reads no
+    more), and with ``vocab_size`` a program using a token past a model's vocabulary.
 
     Raises:
         DatasetError: no such split, not UTF-8, a bad line (the message names FILE:LINE:COL), a
-            program longer than ``max_tokens`` (FILE:LINE), or no program at all.
+            program longer than ``max_tokens`` or using a token id of ``vocab_size`` or more
+            (FILE:LINE), or no program at all.
     """
     if split_name not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split_name!r}")
@@ -230,6 +239,14 @@ def read_split(
                         f"{path}:{i}: a program of {len(program)} tokens, more than the model's "
                         f"max_tokens {max_tokens}"
                     )
+                if vocab_size is not None:
+                    unknown = [int(t) for t in program.to_tokens().ids if t >= vocab_size]
+                    if unknown:
+                        raise DatasetError(
+                            f"{path}:{i}: {Tok(unknown[0]).name} is not in the model's "
+                            f"vocabulary (it reads {vocab_size} token ids, not "
+                            f"{', '.join(t.name for t in Tok if t >= vocab_size)})"
+                        )
                 programs.append(program)
     except UnicodeDecodeError:
         raise DatasetError(f"{path}: not UTF-8 text (a split is one program per line)") from None

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from leaps_mj.dsl.tokens import CONDITIONS, VOCAB_SIZE, Tok
+from leaps_mj.dsl.tokens import CONDITIONS, LANGUAGE_SIZE, Tok
 
 # Phases of the state machine.
 STMT = 0  # at a statement boundary: a statement, a block closer, or (at depth 0) EOS
@@ -49,10 +49,11 @@ _FREE = -(10**6)
 
 
 def _build_tables() -> tuple[np.ndarray, ...]:
-    valid = np.zeros((N_PHASES, N_TOPS, VOCAB_SIZE), bool)
-    next_phase = np.zeros((N_PHASES, N_TOPS, VOCAB_SIZE), np.int64)
-    pop = np.zeros((N_PHASES, N_TOPS, VOCAB_SIZE), np.int64)  # 1: close the innermost block
-    push = np.full((N_PHASES, N_TOPS, VOCAB_SIZE), -1, np.int64)  # -1: none, else the bit pushed
+    shape = (N_PHASES, N_TOPS, LANGUAGE_SIZE)
+    valid = np.zeros(shape, bool)
+    next_phase = np.zeros(shape, np.int64)
+    pop = np.zeros(shape, np.int64)  # 1: close the innermost block
+    push = np.full(shape, -1, np.int64)  # -1: none, else the bit pushed
 
     def rule(phase: int, tops: tuple[int, ...], tok: Tok, nxt: int, p: int = 0, q: int = -1):
         for top in tops:
@@ -106,12 +107,17 @@ class GrammarConfig:
     """Most program tokens before EOS; a decode runs ``max_tokens + 1`` steps (the last is EOS)."""
     max_depth: int | None = None
     """Most nested blocks (None: only the length budget bounds nesting)."""
+    vocab_size: int = LANGUAGE_SIZE
+    """Token ids the mask covers: a model's vocabulary is the language's first ids
+    (``tokens.VOCAB_SIZE`` for the VAE: no probe), so its mask is the language's cut there."""
 
     def __post_init__(self) -> None:
         if self.max_tokens < 0:
             raise ValueError(f"max_tokens must be >= 0, got {self.max_tokens}")
         if self.max_depth is not None and self.max_depth < 0:
             raise ValueError(f"max_depth must be >= 0 or None, got {self.max_depth}")
+        if not int(Tok.END) < self.vocab_size <= LANGUAGE_SIZE:  # every statement, one condition
+            raise ValueError(f"vocab_size must be in ({int(Tok.END)}, {LANGUAGE_SIZE}]")
         # The stack is one bit per open block in an int64; each block takes >= 3 tokens.
         if self.max_tokens // 3 > 62:
             raise ValueError(f"max_tokens {self.max_tokens} too large for the int64 block stack")
@@ -134,7 +140,7 @@ class BatchGrammar:
         g = BatchGrammar(GrammarConfig(max_tokens=64))
         state = g.initial(batch_size)
         for _ in range(g.steps):
-            mask = g.mask(state)              # bool[B, VOCAB_SIZE]
+            mask = g.mask(state)              # bool[B, vocab_size]
             tok = pick(logits, mask)          # int64[B], mask[b, tok[b]] must hold
             state = g.step(state, tok)
     """
@@ -156,11 +162,12 @@ class BatchGrammar:
         return np.where(state.depth == 0, TOP_NONE, np.where(bit == 1, TOP_THEN, TOP_CLOSE))
 
     def mask(self, state: GrammarState) -> np.ndarray:
-        """Allowed next tokens, bool[B, VOCAB_SIZE]; every row has at least one True."""
+        """Allowed next tokens, bool[B, vocab_size]; every row has at least one True."""
         top = self._top(state)
-        allowed = VALID[state.phase, top]  # (B, V), a copy (fancy indexing)
+        v = self.config.vocab_size
+        allowed = VALID[state.phase, top, :v]  # (B, V), a copy (fancy indexing)
         remaining = self.config.max_tokens - state.t - 1  # program tokens left after this one
-        cost = state.depth[:, None] + COST_DELTA[state.phase, top]  # (B, V)
+        cost = state.depth[:, None] + COST_DELTA[state.phase, top, :v]  # (B, V)
         allowed = allowed & (cost <= remaining)
         if self.config.max_depth is not None:
             # WHILE and IF are the only tokens whose statement opens a block.
@@ -196,7 +203,7 @@ class BatchGrammar:
 
 
 def prefix_mask(ids: list[int] | np.ndarray, config: GrammarConfig | None = None) -> np.ndarray:
-    """The mask after one prefix, bool[VOCAB_SIZE] (steps the batch machine with B = 1)."""
+    """The mask after one prefix, bool[vocab_size] (steps the batch machine with B = 1)."""
     g = BatchGrammar(config)
     state = g.initial(1)
     for tok in ids:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While, own_tokens
-from leaps_mj.dsl.tokens import PARAM_RANGES, Tok
+from leaps_mj.dsl.tokens import PARAM_RANGES, PROBES, READINGS, Tok
 
 
 class World(Protocol):
@@ -18,7 +19,9 @@ class World(Protocol):
 
         NEAR_GOAL: distance to the goal point; FACING_GOAL: abs angle (rad) between heading and the
         direction to the goal; NEAR_OBSTACLE: distance to the obstacle surface; NEAR_BORDER:
-        distance to the nearest border. A condition holds when the value is below its threshold.
+        distance to the nearest border; BLOCKED_AHEAD, _LEFT, _RIGHT: distance from the centre
+        along the probe's ray to the first surface (inf when it hits none). A condition holds
+        when the value is below its threshold.
         """
         ...
 
@@ -76,14 +79,17 @@ class CondEval:
     line: int
 
     def explain(self) -> str:
-        """E.g. ``NOT NEAR_GOAL 0.220: distance 0.613 >= 0.220``."""
+        """E.g. ``NOT NEAR_GOAL 0.220: distance 0.613 >= 0.220``, ``BLOCKED_AHEAD 0.150: ray
+        0.094 < 0.150``."""
         name = "NOT " * self.cond.nots + self.cond.kind.name
         quantity = PARAM_RANGES[self.cond.kind].quantity
-        rel = "<" if self.value < self.cond.threshold else ">="
-        return (
-            f"{name} {self.cond.threshold:.3f}: {quantity} {self.value:.3f} {rel} "
-            f"{self.cond.threshold:.3f}" + ("" if self.outcome else " (false)")
-        )
+        t = self.cond.threshold
+        if math.isinf(self.value):  # a probe's ray that hits nothing
+            measured = f"{quantity} hits nothing"
+        else:
+            rel = "<" if self.value < t else ">="
+            measured = f"{quantity} {self.value:.3f} {rel} {t:.3f}"
+        return f"{name} {t:.3f}: {measured}" + ("" if self.outcome else " (false)")
 
 
 @dataclass(frozen=True)
@@ -102,12 +108,7 @@ class StepRecord:
         return text
 
 
-COVERAGE_KINDS: tuple[Tok, ...] = (
-    Tok.NEAR_GOAL,
-    Tok.FACING_GOAL,
-    Tok.NEAR_OBSTACLE,
-    Tok.NEAR_BORDER,
-)
+COVERAGE_KINDS: tuple[Tok, ...] = (*READINGS, *PROBES)
 """The quantities :class:`Coverage` measures at each block entry, in this order."""
 
 BlockPath = tuple[tuple[int, str], ...]

@@ -8,9 +8,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
-from leaps_mj.dsl.tokens import CONDITIONS, PARAM_RANGES, Tok
+from leaps_mj.dsl.tokens import PARAM_RANGES, PROBES, READINGS, Tok
 
-_CONDITIONS = tuple(sorted(CONDITIONS))
+_READINGS = tuple(sorted(READINGS))
 SHAPES = ("grammar", "decision-list")
 
 
@@ -56,6 +56,10 @@ class SamplerConfig:
     """Share of MOVE among actions (the rest is TURN)."""
     p_not: float = 0.1
     """Chance of a NOT before a condition; each NOT may be followed by another with this chance."""
+    probe_rate: float = 0.0
+    """Chance that a condition drawn is a probe (BLOCKED_AHEAD, _LEFT or _RIGHT, uniform); the
+    other conditions share the rest. 0 (the default) draws the reference's four only, as the
+    VAE's vocabulary holds them; 3/7 draws the seven uniformly."""
     max_tokens: int = 64
     """Longest program in tokens (without EOS)."""
     min_tokens: int = 10
@@ -74,7 +78,7 @@ class SamplerConfig:
         probs = (self.p_while, self.p_if, self.p_ifelse, self.p_seq, self.p_action)
         if min(probs) < 0 or sum(probs) <= 0 or self.p_action <= 0:
             raise ValueError(f"production probabilities must be >= 0 with p_action > 0: {probs}")
-        for name in ("p_move", "p_not"):
+        for name in ("p_move", "p_not", "probe_rate"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.p_not >= 1.0:
@@ -172,7 +176,7 @@ class ProgramSampler:
         rules = int(rng.integers(c.rules_min, c.rules_max + 1))
         body: tuple[Stmt, ...] = self._leaf(rng)
         for _ in range(rules):
-            tok = _CONDITIONS[int(rng.integers(len(_CONDITIONS)))]
+            tok = self._kind(rng)
             threshold = self._param(rng, tok)
             cond = Cond(tok, threshold, int(rng.random() < c.rule_p_not))
             body = (If(cond, self._leaf(rng), body),)
@@ -228,8 +232,14 @@ class ProgramSampler:
         while rng.random() < self.config.p_not:
             nots += 1
         self._spend(nots + 1)
-        tok = _CONDITIONS[int(rng.integers(len(_CONDITIONS)))]
+        tok = self._kind(rng)
         return Cond(tok, self._param(rng, tok), nots)
+
+    def _kind(self, rng: np.random.Generator) -> Tok:
+        # No draw for the probes at rate 0: the reference's programs, draw for draw.
+        if self.config.probe_rate > 0.0 and rng.random() < self.config.probe_rate:
+            return PROBES[int(rng.integers(len(PROBES)))]
+        return _READINGS[int(rng.integers(len(_READINGS)))]
 
     def _param(self, rng: np.random.Generator, tok: Tok) -> float:
         r = PARAM_RANGES[tok]

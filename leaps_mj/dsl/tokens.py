@@ -8,7 +8,8 @@ from enum import IntEnum
 
 import numpy as np
 
-# Bump whenever the vocabulary, its order or a parameter range changes: checkpoints record it.
+# The VAE's vocabulary (MODEL_TOKENS): bump whenever it, its order or one of its parameter
+# ranges changes. Checkpoints record it.
 VOCAB_VERSION = 1
 
 
@@ -29,15 +30,29 @@ class Tok(IntEnum):
     DO = 11
     NOT = 12
     END = 13
+    BLOCKED_AHEAD = 14
+    BLOCKED_LEFT = 15
+    BLOCKED_RIGHT = 16
 
 
-VOCAB_SIZE = len(Tok)
 ACTIONS: frozenset[Tok] = frozenset({Tok.MOVE, Tok.TURN})
-CONDITIONS: frozenset[Tok] = frozenset(
-    {Tok.NEAR_GOAL, Tok.FACING_GOAL, Tok.NEAR_OBSTACLE, Tok.NEAR_BORDER}
-)
+PROBES: tuple[Tok, ...] = (Tok.BLOCKED_AHEAD, Tok.BLOCKED_LEFT, Tok.BLOCKED_RIGHT)
+"""The egocentric probes, in the order of the arena's rangefinders (ahead, left, right): true
+when the distance from the agent's centre along its ray to the first surface is below p."""
+READINGS: tuple[Tok, ...] = (Tok.NEAR_GOAL, Tok.FACING_GOAL, Tok.NEAR_OBSTACLE, Tok.NEAR_BORDER)
+"""The reference's four conditions: distances and an angle, never a direction."""
+CONDITIONS: frozenset[Tok] = frozenset(READINGS + PROBES)
 PARAMETERISED: frozenset[Tok] = ACTIONS | CONDITIONS
 SPECIALS: frozenset[Tok] = frozenset({Tok.PAD, Tok.EOS})
+
+MODEL_TOKENS: tuple[Tok, ...] = tuple(t for t in Tok if t not in PROBES)
+"""The tokens the VAE encodes and decodes (vocabulary version 1): the language without the
+probes, which come after every one of them, so a model's token ids are the language's."""
+VOCAB_SIZE = len(MODEL_TOKENS)
+"""Token ids of the VAE's vocabulary (ids 0 .. VOCAB_SIZE - 1)."""
+LANGUAGE_SIZE = len(Tok)
+"""Token ids of the language (the grammar's tables)."""
+assert tuple(Tok)[:VOCAB_SIZE] == MODEL_TOKENS
 
 
 @dataclass(frozen=True)
@@ -84,6 +99,9 @@ def _sigmoid(x: float) -> float:
     return e / (1.0 + e)
 
 
+PROBE_LO, PROBE_HI = 0.05, 0.40
+"""The probes' range of p (arena units): see docs/dsl.md for the measurement behind it."""
+
 PARAM_RANGES: dict[Tok, ParamRange] = {
     Tok.MOVE: ParamRange(0.05, 0.35, "sigmoid", "", "distance"),
     Tok.TURN: ParamRange(-1.0, 1.0, "tanh", "rad", "angle"),
@@ -91,6 +109,9 @@ PARAM_RANGES: dict[Tok, ParamRange] = {
     Tok.FACING_GOAL: ParamRange(0.30, 1.20, "sigmoid", "rad", "angle"),
     Tok.NEAR_OBSTACLE: ParamRange(0.08, 0.30, "sigmoid", "", "distance"),
     Tok.NEAR_BORDER: ParamRange(0.08, 0.25, "sigmoid", "", "distance"),
+    Tok.BLOCKED_AHEAD: ParamRange(PROBE_LO, PROBE_HI, "sigmoid", "", "ray"),
+    Tok.BLOCKED_LEFT: ParamRange(PROBE_LO, PROBE_HI, "sigmoid", "", "ray"),
+    Tok.BLOCKED_RIGHT: ParamRange(PROBE_LO, PROBE_HI, "sigmoid", "", "ray"),
 }
 
 # Per-token arrays (indexed by token id) so models can map whole batches at once. Tokens

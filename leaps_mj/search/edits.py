@@ -194,13 +194,14 @@ def unchanged_masks(edits: list[Edit], covs: list[Coverage]) -> list[np.ndarray]
             where = edit.block
             if where not in blocks_at:
                 seen = [c.blocks.get(where) for c in covs]
-                empty = (0, [np.inf] * 4, [-np.inf] * 4)
+                nk = len(COVERAGE_KINDS)
+                empty = (0, [np.inf] * nk, [-np.inf] * nk)
                 rows = [s if s is not None else empty for s in seen]
                 blocks_at[where] = (
                     np.array([s is None for s in seen], bool),
                     np.array([r[0] for r in rows]),
-                    np.array([r[1] for r in rows], float).reshape(-1, 4),
-                    np.array([r[2] for r in rows], float).reshape(-1, 4),
+                    np.array([r[1] for r in rows], float).reshape(-1, nk),
+                    np.array([r[2] for r in rows], float).reshape(-1, nk),
                 )
             never, entries, lo, hi = blocks_at[where]
             if isinstance(edit, Drop):

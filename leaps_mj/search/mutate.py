@@ -8,13 +8,11 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-from leaps_mj.dsl.tokens import PARAM_RANGES, Tok
+from leaps_mj.dsl.tokens import PARAM_RANGES, PROBES, READINGS, Tok
 
 Path = tuple[tuple[int, str], ...]
 """Where a block lives: () is the program's body; ((i, "body"),) the body of its i-th statement;
 branches are "body" (WHILE), "then" and "orelse" (IF)."""
-
-_CONDITIONS = (Tok.NEAR_GOAL, Tok.FACING_GOAL, Tok.NEAR_OBSTACLE, Tok.NEAR_BORDER)
 
 
 @dataclass(frozen=True)
@@ -30,6 +28,13 @@ class MutationConfig:
     """Gaussian nudge of a parameter, as a fraction of its range."""
     weights: tuple[float, float, float, float, float] = (0.3, 0.15, 0.15, 0.15, 0.25)
     """Odds of: replace a statement, delete one, insert one, edit a condition, nudge a parameter."""
+    probe_rate: float = 3 / 7
+    """Chance that a condition an edit draws (in a subtree, or in place of another) is a probe:
+    3/7 draws the seven conditions uniformly, 0 the reference's four only."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.probe_rate <= 1.0:
+            raise ValueError(f"MutationConfig.probe_rate must be in [0, 1], got {self.probe_rate}")
 
 
 def blocks(body: tuple[Stmt, ...], path: Path = ()) -> list[tuple[Path, tuple[Stmt, ...]]]:
@@ -67,7 +72,9 @@ class Mutator:
 
     def __init__(self, config: MutationConfig | None = None):
         self.config = c = config or MutationConfig()
-        self._small = ProgramSampler(SamplerConfig(min_tokens=1, max_tokens=c.subtree_tokens))
+        self._small = ProgramSampler(
+            SamplerConfig(min_tokens=1, max_tokens=c.subtree_tokens, probe_rate=c.probe_rate)
+        )
         w = np.asarray(c.weights, float)
         self._odds = w / w.sum()
 
@@ -122,7 +129,10 @@ class Mutator:
         if u < 1 / 3:  # negate
             return replace(cond, nots=0 if cond.negated else 1)
         if u < 2 / 3:  # another condition, its threshold drawn afresh
-            kind = _CONDITIONS[int(rng.integers(len(_CONDITIONS)))]
+            if rng.random() < self.config.probe_rate:
+                kind = PROBES[int(rng.integers(len(PROBES)))]
+            else:
+                kind = READINGS[int(rng.integers(len(READINGS)))]
             r = PARAM_RANGES[kind]
             return Cond(kind, round(float(rng.uniform(r.lo, r.hi)), 3), cond.nots % 2)
         return replace(cond, threshold=self._nudge(cond.kind, cond.threshold, rng))

@@ -107,6 +107,9 @@ class RefineConfig:
             Tok.FACING_GOAL: (0.4, 0.8),
             Tok.NEAR_OBSTACLE: (0.09, 0.15, 0.22),
             Tok.NEAR_BORDER: (0.1, 0.18),
+            Tok.BLOCKED_AHEAD: (0.12, 0.25),
+            Tok.BLOCKED_LEFT: (0.15,),
+            Tok.BLOCKED_RIGHT: (0.15,),
         }
     )
     """Condition thresholds of the grid's guards (each with and without NOT)."""

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from leaps_mj.sim.geometry import Box, Layout
 
@@ -24,6 +25,9 @@ GOAL_MOCAP = "goal"
 WALLS = ("wall_left", "wall_right", "wall_bottom", "wall_top")
 SENSOR_OBSTACLE = "touch_obstacle"
 SENSOR_WALL = "touch_wall"
+PROBE_SITES = ("probe_ahead", "probe_left", "probe_right")
+PROBE_SENSORS = ("ray_ahead", "ray_left", "ray_right")
+"""The rangefinders of BLOCKED_AHEAD, BLOCKED_LEFT and BLOCKED_RIGHT, and their sites."""
 CAMERA = "top"
 
 
@@ -48,6 +52,7 @@ class Arena:
         timestep: The integration step (s).
         sensor_obstacle, sensor_wall: ``sensordata`` indices of the agent/obstacle and agent/walls
             contact counts.
+        sensor_probes: ``sensordata`` indices of the three rangefinders (ahead, left, right).
         camera: Id of the top camera.
         goal_mocap: Mocap index of the goal marker.
     """
@@ -71,10 +76,18 @@ class Arena:
         self.timestep = float(m.opt.timestep)
         self.sensor_obstacle = int(m.sensor_adr[m.sensor(SENSOR_OBSTACLE).id])
         self.sensor_wall = int(m.sensor_adr[m.sensor(SENSOR_WALL).id])
+        self.sensor_probes = tuple(int(m.sensor_adr[m.sensor(n).id]) for n in PROBE_SENSORS)
         self.camera = m.camera(CAMERA).id
         self.goal_mocap = int(m.body_mocapid[m.body(GOAL_MOCAP).id])
         self.agent_geom = m.geom(AGENT_GEOM).id
         self.layout = _read_layout(m, self.source)
+
+    def scene_option(self) -> mujoco.MjvOption:
+        """How frames draw the arena: MuJoCo's defaults without its rangefinder lines (the
+        videos draw the probes' rays themselves, at a width one can see)."""
+        option = mujoco.MjvOption()
+        option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False
+        return option
 
     def make_data(self) -> mujoco.MjData:
         """A fresh ``MjData`` for this model (costs ~0.5 ms: create once per env and reuse)."""
@@ -116,6 +129,7 @@ def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
     if not goals:
         raise ArenaFileError(f"{source}: the {GOAL_BODY!r} body has no goal sites")
     agent = m.geom(AGENT_GEOM)
+    probe_angles = tuple(_probe_angle(m, name, source) for name in PROBE_SITES)
     return Layout(
         xmin=wall_face(left.pos[0] + left.size[0]),
         xmax=wall_face(right.pos[0] - right.size[0]),
@@ -125,7 +139,22 @@ def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
         goals=goals,
         goal_half_size=float(m.site(GOAL_MOCAP).size[0]),
         agent_radius=float(agent.size[0]),
+        probe_angles=probe_angles,
     )
+
+
+def _probe_angle(m: mujoco.MjModel, name: str, source: str) -> float:
+    """The angle of a probe's ray from the heading: its site's z axis in the agent's frame,
+    which must lie in the plane, from the agent's centre (a rangefinder casts along it)."""
+    site = m.site(name)
+    if int(site.bodyid[0]) != m.body("agent").id or any(abs(v) > 0 for v in site.pos):
+        raise ArenaFileError(f"{source}: site {name!r} must sit at the agent body's origin")
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, site.quat)
+    zx, zy, zz = (float(v) for v in mat[2::3])  # the third column
+    if abs(zz) > 1e-9:
+        raise ArenaFileError(f"{source}: site {name!r} must point its z axis in the plane")
+    return math.atan2(zy, zx)
 
 
 def load_spec(path: str | Path | None = None) -> mujoco.MjSpec:

@@ -52,26 +52,39 @@ def _moved(rng: np.random.Generator) -> Episode:
 
 
 def _extra(rng: np.random.Generator) -> Episode:
-    boxes = [BASE.obstacles[0]]
-    want = int(rng.integers(1, 4))
-    for _ in range(1000):
-        if len(boxes) == 1 + want:
+    return _with_boxes(rng, 1, 3, "extra")
+
+
+def _clutter(rng: np.random.Generator) -> Episode:
+    return _with_boxes(rng, 4, 6, "clutter")
+
+
+def _with_boxes(rng: np.random.Generator, fewest: int, most: int, name: str) -> Episode:
+    """The base layout plus ``fewest``-``most`` boxes 0.05-0.15 a side (a number drawn
+    uniformly), anywhere on the floor, walls included, then a corner goal and a start."""
+    while True:
+        boxes = [BASE.obstacles[0]]
+        want = int(rng.integers(fewest, most + 1))
+        for _ in range(1000):
+            if len(boxes) == 1 + want:
+                break
+            hx, hy = rng.uniform(0.05, 0.15, size=2) / 2
+            cx, cy = rng.uniform(hx, 1 - hx), rng.uniform(hy, 1 - hy)
+            b = Box(float(cx), float(cy), float(hx), float(hy))
+            # Clear of the goal regions (0.1 around each corner, and a disc's width more) and
+            # of the other boxes by more than the disc, so every gap left is one it fits through.
+            if any(_box_gap(b, Box(gx, gy, 0.1, 0.1)) < 0.05 for gx, gy in BASE.corners):
+                continue
+            if any(_box_gap(b, o) < 0.06 for o in boxes):
+                continue
+            try:  # no pocket of free space walled off from a goal
+                check(Variant(obstacles=(*boxes, b)))
+            except ValueError:
+                continue
+            boxes.append(b)
+        if len(boxes) > fewest:  # else the floor filled up first: a layout afresh
             break
-        hx, hy = rng.uniform(0.05, 0.15, size=2) / 2
-        cx, cy = rng.uniform(hx, 1 - hx), rng.uniform(hy, 1 - hy)
-        b = Box(float(cx), float(cy), float(hx), float(hy))
-        # Clear of the goal regions (0.1 around each corner, and a disc's width more) and of
-        # the other boxes by more than the disc, so every gap left is one it fits through.
-        if any(_box_gap(b, Box(gx, gy, 0.1, 0.1)) < 0.05 for gx, gy in BASE.corners):
-            continue
-        if any(_box_gap(b, o) < 0.06 for o in boxes):
-            continue
-        try:  # no pocket of free space walled off from a goal
-            check(Variant(obstacles=(*boxes, b)))
-        except ValueError:
-            continue
-        boxes.append(b)
-    v = Variant(obstacles=tuple(boxes), name="extra")
+    v = Variant(obstacles=tuple(boxes), name=name)
     goal = _corner(rng, v)
     return Episode(v, goal, sample_start(rng, goal, v.layout))
 
@@ -173,8 +186,11 @@ CASES: dict[str, Case] = {
         Case(
             "passage", "two blocks leave a 0.12 gap across the straight line to the goal", _passage
         ),
+        Case("clutter", "the base layout plus 4-6 boxes 0.05-0.15 a side", _clutter),
     )
 }
+"""The cases in their order: a case's streams are keyed by its place here, so a new one goes
+last and the others' episodes stay as they were."""
 TRAIN_ON = ("corners", "layouts", *CASES)
 """What ``search --train-on`` draws its training episodes from: the base arena's corners, every
 case in turn (``layouts``), or one case alone (``goals``, ``extra``, ...)."""

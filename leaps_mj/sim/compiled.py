@@ -25,14 +25,16 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, If, Program, Stmt, While
 from leaps_mj.dsl.interpreter import InterpreterConfig
-from leaps_mj.dsl.tokens import Tok
+from leaps_mj.dsl.tokens import PROBES, READINGS, Tok
+from leaps_mj.sim import geometry as plane
 from leaps_mj.sim import kinematic
 from leaps_mj.sim.env import MOVE_MAX, TURN_MAX, ArenaEnv
 from leaps_mj.sim.kinematic import geometry
 
 # Op codes.
 _MOVE, _TURN, _WINIT, _WTEST, _IFTEST, _JUMP = range(6)
-_KIND = {Tok.NEAR_GOAL: 0, Tok.FACING_GOAL: 1, Tok.NEAR_OBSTACLE: 2, Tok.NEAR_BORDER: 3}
+_KIND = {t: i for i, t in enumerate((*READINGS, *PROBES))}  # 0-3 the readings, 4-6 the probes
+_KINDS = 8  # a WHILE's test packs its slot and its kind as slot * _KINDS + kind
 
 
 class Code(NamedTuple):
@@ -67,7 +69,7 @@ def compile_program(program: Program) -> Code:
                 slot, slots = slots, slots + 1
                 emit(_WINIT, slot)
                 test = emit(_WTEST, slot, s.cond.nots % 2, s.cond.threshold)
-                rows[test][1] = slot * 4 + _KIND[s.cond.kind]
+                rows[test][1] = slot * _KINDS + _KIND[s.cond.kind]
                 block(s.body)
                 rows[emit(_JUMP)][4] = test
                 rows[test][4] = len(rows)
@@ -100,12 +102,14 @@ _SETTINGS = (
     "r", "xlo", "xhi", "ylo", "yhi", "xmin", "xmax", "ymin", "ymax", "goal_half", "timestep",
     "turn_rate", "speed", "stop_fraction", "move_max", "turn_max", "potential_scale",
     "goal_bonus", "crash_penalty", "bounce_penalty", "idle_penalty", "idle_distance", "max_steps",
+    "probe_ahead", "probe_left", "probe_right",
 )  # fmt: skip
 # Their indices, named for the compiled loop (numba reads module integers as constants).
 (
     _R, _XLO, _XHI, _YLO, _YHI, _XMIN, _XMAX, _YMIN, _YMAX, _GOAL_HALF, _TIMESTEP,
     _TURN_RATE, _SPEED, _STOP_FRACTION, _MOVE_MAX, _TURN_MAX, _POTENTIAL_SCALE,
     _GOAL_BONUS, _CRASH_PENALTY, _BOUNCE_PENALTY, _IDLE_PENALTY, _IDLE_DISTANCE, _MAX_STEPS,
+    _PROBE_AHEAD, _PROBE_LEFT, _PROBE_RIGHT,
 ) = range(len(_SETTINGS))  # fmt: skip
 
 
@@ -137,6 +141,9 @@ def arena_of(env: ArenaEnv) -> Arena:
         "idle_penalty": reward.idle_penalty,
         "idle_distance": reward.idle_distance,
         "max_steps": env.config.max_steps,
+        "probe_ahead": lay.probe_angles[0],
+        "probe_left": lay.probe_angles[1],
+        "probe_right": lay.probe_angles[2],
     }
     boxes = np.array(g.boxes, dtype=np.float64).reshape(-1, 4)
     return Arena(boxes, np.array([float(values[k]) for k in _SETTINGS]))
@@ -254,7 +261,22 @@ def _measure(kind, x, y, yaw, gx, gy, boxes, s):
             if d < best:
                 best = d
         return best
-    return max(min(x - s[_XMIN], s[_XMAX] - x, y - s[_YMIN], s[_YMAX] - y), 0.0)
+    if kind == 3:
+        return max(min(x - s[_XMIN], s[_XMAX] - x, y - s[_YMIN], s[_YMAX] - y), 0.0)
+    # Layout.probe_distance
+    a = yaw + s[_PROBE_AHEAD + kind - 4]
+    ux, uy = math.cos(a), math.sin(a)
+    best = _ray_walls(x, y, ux, uy, s[_XMIN], s[_XMAX], s[_YMIN], s[_YMAX])
+    for b in range(boxes.shape[0]):
+        t = _ray_box(x, y, ux, uy, (boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3]))
+        if t < best:
+            best = t
+    return best
+
+
+# The probes' rays are geometry.py's own functions, compiled.
+_ray_box = numba.njit(cache=True)(plane.ray_box)
+_ray_walls = numba.njit(cache=True)(plane.ray_walls)
 
 
 # The ray against a grown box is kinematic.py's own function, compiled (it takes the box as a
@@ -444,8 +466,8 @@ def _episodes(op, arg, nots, value, target, slots, cyclic, while_cap, max_steps,
             elif o in (_WTEST, _IFTEST):
                 kind = arg[pc]
                 if o == _WTEST:
-                    slot = kind // 4
-                    kind = kind % 4
+                    slot = kind // _KINDS
+                    kind = kind % _KINDS
                     if counters[slot] >= while_cap:
                         pc = target[pc]
                         continue

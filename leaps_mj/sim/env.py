@@ -105,7 +105,11 @@ class ArenaEnv(gym.Env):
             Tok.FACING_GOAL: self._facing_error,
             Tok.NEAR_OBSTACLE: self._obstacle_distance,
             Tok.NEAR_BORDER: self._border_distance,
+            Tok.BLOCKED_AHEAD: lambda: self.probe_reading(0),
+            Tok.BLOCKED_LEFT: lambda: self.probe_reading(1),
+            Tok.BLOCKED_RIGHT: lambda: self.probe_reading(2),
         }
+        self._sensors_current = False  # whether sensordata's rangefinders are at the pose
         self._renderer: mujoco.Renderer | None = None
         self._goal: tuple[float, float] = self.layout.goals[0]
         self._pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -193,6 +197,7 @@ class ArenaEnv(gym.Env):
         mocap = self.arena.goal_mocap
         d.mocap_pos[mocap] = (goal[0], goal[1], d.mocap_pos[mocap, 2])
         mujoco.mj_forward(m, d)
+        self._sensors_current = True
         self._goal, self._pose = goal, start
         self._steps, self._return = 0, 0.0
         self._terminated = self._truncated = False
@@ -231,7 +236,9 @@ class ArenaEnv(gym.Env):
             size = self.config.render_size
             self._renderer = mujoco.Renderer(self.model, size, size)
         mujoco.mj_forward(self.model, self.data)
-        self._renderer.update_scene(self.data, camera=self.arena.camera)
+        self._renderer.update_scene(
+            self.data, camera=self.arena.camera, scene_option=self.arena.scene_option()
+        )
         return self._renderer.render()
 
     def close(self) -> None:
@@ -266,6 +273,23 @@ class ArenaEnv(gym.Env):
     def _border_distance(self) -> float:
         return self.layout.border_distance(self._pose[0], self._pose[1])
 
+    def probe_reading(self, probe: int) -> float:
+        """Probe ``probe``'s rangefinder (0 ahead, 1 left, 2 right) at the current pose: the
+        distance from the centre along its ray to the first surface, inf when it hits none.
+        ``sensordata`` is computed at the start of each ``mj_step`` (it lags ``qpos`` by a
+        substep): the positions and position sensors are brought up to the pose first (1.5 us;
+        ``mj_forward`` would give the same and cost 3 times that)."""
+        if not self._sensors_current:
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_sensorPos(self.model, self.data)
+            self._sensors_current = True
+        value = float(self.data.sensordata[self.arena.sensor_probes[probe]])
+        return math.inf if value < 0.0 else value
+
+    def probe_readings(self) -> tuple[float, float, float]:
+        """The three probes' readings at the current pose (ahead, left, right)."""
+        return (self.probe_reading(0), self.probe_reading(1), self.probe_reading(2))
+
     # -- the one path to a primitive --------------------------------------------------------
 
     def _execute(self, move: float, turn: float) -> PrimitiveOutcome:
@@ -285,6 +309,7 @@ class ArenaEnv(gym.Env):
             self.config.reward,
             self.config.record_substeps,
         )
+        self._sensors_current = False
         self._steps += 1
         self._return += out.reward
         self._pose = out.pose

@@ -24,12 +24,13 @@ import functools
 import math
 from typing import NamedTuple
 
-from leaps_mj.dsl.tokens import Tok
+from leaps_mj.dsl.tokens import PROBES, Tok
 from leaps_mj.sim.env import MOVE_MAX, TURN_MAX, ArenaEnv
 from leaps_mj.sim.geometry import Layout, facing_error, goal_distance
 from leaps_mj.sim.primitives import DRIVE, DriveConfig, reward_terms
 
 _INF = math.inf
+_PROBE = {t: i for i, t in enumerate(PROBES)}
 
 
 class Geometry(NamedTuple):
@@ -241,6 +242,8 @@ class KinematicWorld:
             return goal_distance(self.x, self.y, self.goal)
         if kind is Tok.NEAR_BORDER:
             return self.layout.border_distance(self.x, self.y)
+        if kind in _PROBE:
+            return self.layout.probe_distance(self.x, self.y, self.yaw, _PROBE[kind])
         raise ValueError(f"{kind!r} is not a condition token")
 
     def primitive(self, move: float, turn: float) -> bool:

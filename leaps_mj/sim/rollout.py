@@ -38,6 +38,8 @@ class Trajectory:
         arena: The arena variant it ran in (None: the packaged arena), so a replay draws it.
         coverage: Where the program went (an interpreter ``Coverage``), when the interpreter
             config asked for it; else None.
+        rays: (T + 1, 3): the probes' rangefinders (ahead, left, right) at each pose of
+            ``poses``, inf where a ray hits nothing; None for a trajectory made without them.
     """
 
     program: str
@@ -58,6 +60,7 @@ class Trajectory:
     tokens_used: int
     arena: Variant | None = None
     coverage: Coverage | None = None
+    rays: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -142,18 +145,21 @@ def trace_json(record: StepRecord, traj: Trajectory, i: int) -> dict:
 
 
 class _Recorder:
-    """The interpreter's world: forwards to the env and keeps each primitive and its outcome."""
+    """The interpreter's world: forwards to the env and keeps each primitive, its outcome and
+    the probes' readings after it."""
 
     def __init__(self, env):
         self.env = env
         self.measure = env.measure  # the hot path: no extra call layer for conditions
         self.actions: list[tuple[float, float]] = []
         self.outcomes: list[PrimitiveOutcome] = []
+        self.rays: list[tuple[float, float, float]] = [env.probe_readings()]
 
     def primitive(self, move: float, turn: float) -> bool:
         done = self.env.primitive(move, turn)
         self.actions.append((move, turn))
         self.outcomes.append(self.env.last_outcome)
+        self.rays.append(self.env.probe_readings())
         return done
 
 
@@ -216,4 +222,5 @@ def rollout(
         tokens_used=result.tokens_used,
         arena=arena_variant(env.arena),
         coverage=result.coverage,
+        rays=np.array(world.rays, np.float64).reshape(-1, 3),
     )

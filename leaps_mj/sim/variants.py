@@ -377,6 +377,7 @@ def _plain_layout(v: Variant) -> Layout:
         goals=v.goal_points,
         goal_half_size=base.goal_half_size,
         agent_radius=base.agent_radius,
+        probe_angles=base.probe_angles,
     )
 
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-from leaps_mj.dsl.tokens import PARAM_RANGES, VOCAB_VERSION, Tok
+from leaps_mj.dsl.tokens import MODEL_TOKENS, PARAM_RANGES, VOCAB_SIZE, VOCAB_VERSION
 from leaps_mj.errors import CheckpointError
 from leaps_mj.vae.model import ProgramVAE, VAEConfig
 
@@ -28,8 +28,10 @@ def vocabulary() -> dict[str, Any]:
     """What a checkpoint records of the vocabulary: version, token names in id order, ranges."""
     return {
         "vocab_version": VOCAB_VERSION,
-        "tokens": [t.name for t in Tok],
-        "param_ranges": {t.name: [r.lo, r.hi, r.squash] for t, r in PARAM_RANGES.items()},
+        "tokens": [t.name for t in MODEL_TOKENS],
+        "param_ranges": {
+            t.name: [r.lo, r.hi, r.squash] for t, r in PARAM_RANGES.items() if t in MODEL_TOKENS
+        },
     }
 
 
@@ -197,10 +199,10 @@ def model_from_checkpoint(data: dict[str, Any], where: str = "<checkpoint>") -> 
             raise CheckpointError(
                 f"{where}: model_config.{name} is {value!r}, not a size in [0, {MAX_SIZE}]"
             )
-    if saved.get("vocab_size") != len(Tok):
+    if saved.get("vocab_size") != VOCAB_SIZE:
         raise CheckpointMismatch(
             f"{where}: model.vocab_size is {saved.get('vocab_size')!r} in the checkpoint but "
-            f"{len(Tok)} here"
+            f"{VOCAB_SIZE} here"
         )
     model = ProgramVAE(VAEConfig(**saved))
     state = data["model_state"]

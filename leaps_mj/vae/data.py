@@ -10,7 +10,7 @@ import torch
 
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.parser import ParseError, parse_lenient, parse_tokens
-from leaps_mj.dsl.tokens import HAS_PARAM, PARAM_HI, PARAM_IS_TANH, PARAM_LO, Tok
+from leaps_mj.dsl.tokens import HAS_PARAM, PARAM_HI, PARAM_IS_TANH, PARAM_LO, VOCAB_SIZE, Tok
 
 # Torch copies of the per-token constants of leaps_mj.dsl.tokens (the one place they are defined).
 T_PARAM_LO = torch.from_numpy(PARAM_LO.copy())  # (V,) float32
@@ -54,7 +54,8 @@ class TokenBatch(NamedTuple):
 
 
 def encode_programs(programs: Sequence[Program], max_tokens: int) -> TokenBatch:
-    """Token tensors of programs, padded to the longest (+ EOS); raises if one is too long."""
+    """Token tensors of programs, padded to the longest (+ EOS); raises ValueError if one is
+    too long or uses a token the VAE's vocabulary does not hold (a probe)."""
     seqs = [p.to_tokens() for p in programs]
     return encode_token_seqs([s.ids for s in seqs], [s.params for s in seqs], max_tokens)
 
@@ -64,6 +65,10 @@ def encode_token_seqs(
 ) -> TokenBatch:
     """Like :func:`encode_programs` from token arrays (no EOS in them)."""
     lengths = np.array([len(s) for s in ids], np.int64)
+    for i, s in enumerate(ids):
+        if len(s) and int(np.max(s)) >= VOCAB_SIZE:
+            name = Tok(int(np.max(s))).name
+            raise ValueError(f"program {i} uses {name}, which the VAE's vocabulary does not hold")
     if len(lengths) and lengths.max() > max_tokens:
         i = int(lengths.argmax())
         raise ValueError(f"program {i} has {lengths[i]} tokens, more than max_tokens={max_tokens}")

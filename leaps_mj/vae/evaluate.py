@@ -11,11 +11,11 @@ import torch
 
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.parser import parse_lenient
-from leaps_mj.dsl.tokens import HAS_PARAM, Tok
+from leaps_mj.dsl.tokens import HAS_PARAM, MODEL_TOKENS
 from leaps_mj.vae.data import TokenBatch, encode_programs, index, strictly_valid
 from leaps_mj.vae.model import ProgramVAE, vae_loss
 
-PARAM_TOKENS = tuple(t for t in Tok if HAS_PARAM[t])
+PARAM_TOKENS = tuple(t for t in MODEL_TOKENS if HAS_PARAM[t])
 
 
 def json_safe(value):

@@ -47,7 +47,8 @@ class VAEConfig:
     at step t, slot t of a linear map of z. They let position t find its token in z directly
     instead of through the recurrence alone."""
     vocab_size: int = VOCAB_SIZE
-    """Number of token ids (leaps_mj.dsl.tokens.VOCAB_SIZE when the model was made)."""
+    """Token ids the model reads and writes: the language's first ones (the vocabulary,
+    ``leaps_mj.dsl.tokens.VOCAB_SIZE``, which leaves out the probes)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -225,7 +226,7 @@ class ProgramVAE(nn.Module):
             if max_tokens is None
             else min(max_tokens, self.config.max_tokens)
         )
-        grammar = BatchGrammar(GrammarConfig(max_tokens=budget))
+        grammar = BatchGrammar(GrammarConfig(max_tokens=budget, vocab_size=self.config.vocab_size))
         state = grammar.initial(b)
         ids_out = np.zeros((b, grammar.steps), np.int64)  # PAD after the end
         params_out = np.zeros((b, grammar.steps), np.float32)

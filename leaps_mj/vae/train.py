@@ -167,8 +167,9 @@ def train(
     if ckpt is not None:
         optimizer.load_state_dict(ckpt["optimizer_state"])
 
-    train_set = read_split(data_dir, "train", model_config.max_tokens)
-    val_set = read_split(data_dir, "val", model_config.max_tokens)
+    limits = (model_config.max_tokens, model_config.vocab_size)
+    train_set = read_split(data_dir, "train", *limits)
+    val_set = read_split(data_dir, "val", *limits)
     train_batch = encode_programs(train_set, model_config.max_tokens)
     lengths = train_batch.lengths.numpy()
     steps_per_epoch = math.ceil(len(train_set) / config.batch_size)

@@ -29,9 +29,14 @@ class RenderConfig:
     """Width of the drawn path in arena units."""
     hold_frames: int = 12
     """Extra copies of the last frame, so the end is visible before the video stops."""
+    rays: bool = True
+    """Draw the probes' rays, from the agent to what each rangefinder meets."""
+    ray_width: float = 0.0025
+    """Width of a drawn ray in arena units."""
 
 
 TRAIL_RGBA = np.array([0.1, 0.3, 0.9, 0.9], np.float32)
+RAY_RGBA = np.array([0.95, 0.7, 0.1, 0.8], np.float32)
 
 
 def frame_poses(traj: Trajectory, frames_per_step: int) -> tuple[np.ndarray, np.ndarray]:
@@ -109,10 +114,29 @@ class _Painter:
         self.cfg = cfg
         self.data = arena.make_data()
         self.renderer = mujoco.Renderer(m, size, size)
+        self.option = arena.scene_option()
         self.font = ImageFont.load_default(size=max(10, cfg.caption_height // 2))
 
     def close(self) -> None:
         self.renderer.close()
+
+    def _segment(self, a, b, z: float, width: float, rgba: np.ndarray) -> None:
+        """A capsule from a to b at height z added to the scene (none once it is full)."""
+        scene = self.renderer.scene
+        if scene.ngeom >= scene.maxgeom:
+            return
+        g = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(
+            g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba
+        )
+        mujoco.mjv_connector(
+            g,
+            mujoco.mjtGeom.mjGEOM_CAPSULE,
+            width,
+            np.array([a[0], a[1], z]),
+            np.array([b[0], b[1], z]),
+        )
+        scene.ngeom += 1
 
     def frame(self, pose: np.ndarray, goal: tuple[float, float], trail: np.ndarray, caption: str):
         """Draws the arena at ``pose`` with the path so far: ``trail`` holds its segments (k x 2
@@ -120,30 +144,19 @@ class _Painter:
         d = self.data
         d.qpos[:3] = pose
         d.mocap_pos[self.arena.goal_mocap, :2] = goal
-        mujoco.mj_forward(self.arena.model, d)
-        self.renderer.update_scene(d, camera=self.arena.camera)
-        scene = self.renderer.scene
+        mujoco.mj_forward(self.arena.model, d)  # the rangefinders too, at this pose
+        self.renderer.update_scene(d, camera=self.arena.camera, scene_option=self.option)
         z = 0.05  # above the walls, so the trail is never hidden
         for a, b in trail:
-            if scene.ngeom >= scene.maxgeom:
-                break
-            g = scene.geoms[scene.ngeom]
-            mujoco.mjv_initGeom(
-                g,
-                mujoco.mjtGeom.mjGEOM_CAPSULE,
-                np.zeros(3),
-                np.zeros(3),
-                np.eye(3).ravel(),
-                TRAIL_RGBA,
-            )
-            mujoco.mjv_connector(
-                g,
-                mujoco.mjtGeom.mjGEOM_CAPSULE,
-                self.cfg.trail_width,
-                np.array([a[0], a[1], z]),
-                np.array([b[0], b[1], z]),
-            )
-            scene.ngeom += 1
+            self._segment(a, b, z, self.cfg.trail_width, TRAIL_RGBA)
+        if self.cfg.rays:
+            x, y, th = (float(v) for v in pose)
+            rays = zip(self.arena.sensor_probes, self.arena.layout.probe_angles, strict=True)
+            for adr, angle in rays:
+                reach = float(d.sensordata[adr])
+                if reach > 0.0:  # -1: the ray meets nothing
+                    end = (x + reach * np.cos(th + angle), y + reach * np.sin(th + angle))
+                    self._segment((x, y), end, z, self.cfg.ray_width, RAY_RGBA)
         view = self.renderer.render()
         if self.cfg.caption_height <= 0:
             return view

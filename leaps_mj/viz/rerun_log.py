@@ -21,6 +21,9 @@ WALL_RGB = (90, 90, 100)
 OBSTACLE_RGB = (190, 64, 51)
 GOAL_RGB = (51, 179, 77)
 AGENT_RGB = (38, 89, 217)
+RAY_RGB = (230, 170, 20)
+RAY_NAMES = ("ahead", "left", "right")
+"""The probes' rays, in the order of the trajectory's ``rays`` (BLOCKED_AHEAD, _LEFT, _RIGHT)."""
 
 
 def log_arena(rec: rr.RecordingStream, layout: Layout, goals: Sequence[tuple[float, float]]):
@@ -66,7 +69,8 @@ def log_arena(rec: rr.RecordingStream, layout: Layout, goals: Sequence[tuple[flo
 
 
 def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "episode") -> None:
-    """Logs one episode on the ``step`` timeline: agent, heading, trail, rewards, statements."""
+    """Logs one episode on the ``step`` timeline: agent, heading, trail, the probes' rays with
+    their readings, rewards, statements."""
     r = 0.02
     rec.log(f"{prefix}/program", rr.TextDocument(traj.program), static=True)
     # The whole path once (substep poses when recorded); the trail at step i is a prefix of it.
@@ -96,6 +100,8 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
         trail = path[: ends[i]]
         if len(trail) > 1:
             rec.log(f"{prefix}/trail", rr.LineStrips2D([trail], colors=[AGENT_RGB], radii=[0.003]))
+        if traj.rays is not None:
+            _log_rays(rec, prefix, (x, y, th), traj.rays[i], traj.arena)
         if i == 0:
             rec.log(
                 f"{prefix}/events",
@@ -120,6 +126,27 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
                 level=level,
             ),
         )
+
+
+def _log_rays(rec: rr.RecordingStream, prefix: str, pose, readings, variant) -> None:
+    """The probes' rays from the agent to what each meets, labelled with the distance, and
+    the readings as scalars (a ray that meets nothing is drawn as a point and logs none)."""
+    from leaps_mj.sim.variants import BASE
+
+    x, y, th = pose
+    angles = (variant or BASE).layout.probe_angles
+    strips, labels = [], []
+    for name, a, d in zip(RAY_NAMES, angles, readings, strict=True):
+        d = float(d)
+        end = (x, y) if math.isinf(d) else (x + d * math.cos(th + a), y + d * math.sin(th + a))
+        strips.append([(x, y), end])
+        labels.append(f"{name} {'none' if math.isinf(d) else f'{d:.3f}'}")
+        if not math.isinf(d):
+            rec.log(f"{prefix}/ray_{name}", rr.Scalars(d))
+    rec.log(
+        f"{prefix}/rays",
+        rr.LineStrips2D(strips, colors=[RAY_RGB] * 3, radii=[0.002] * 3, labels=labels),
+    )
 
 
 def write_rrd(

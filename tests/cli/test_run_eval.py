@@ -134,3 +134,16 @@ def test_eval_json_has_corners_and_overall(seek, capsys):
     assert doc["overall"]["episodes"] == 12 and len(doc["episodes"]) == 12
     assert main(["eval", str(seek), "--per-corner", "3"]) == 0
     assert "overall" in capsys.readouterr().out
+
+
+def test_explain_shows_each_probes_measured_distance(tmp_path, capsys):
+    """From (0.2, 0.5) facing +x, the ray ahead meets the block's face at x = 0.4: 0.2 away."""
+    path = tmp_path / "probe.prog"
+    path.write_text("IF BLOCKED_AHEAD 0.25 { TURN 0.5 } ELSE { MOVE 0.1 }\n")
+    args = ["run", str(path), "--start", "0.2,0.5,0", "--goal", "1,1", "--explain"]
+    assert main([*args, "--mode", "once"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2] == (
+        "  step  1  line  1  TURN 0.500  because BLOCKED_AHEAD 0.250: ray 0.200 < 0.250  "
+        "| reward -0.10 (idle -0.10)"
+    )

@@ -7,7 +7,8 @@ import math
 from hypothesis import strategies as st
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, While
-from leaps_mj.dsl.tokens import CONDITIONS, PARAM_RANGES, Tok
+from leaps_mj.dsl.tokens import CONDITIONS, PARAM_RANGES, PROBES, Tok
+from leaps_mj.sim.geometry import ray_walls
 
 
 def param(tok: Tok) -> st.SearchStrategy[float]:
@@ -62,6 +63,9 @@ class FakeWorld:
             return abs(math.atan2(math.sin(ang), math.cos(ang)))
         if kind == Tok.NEAR_OBSTACLE:
             return max(0.0, math.hypot(0.5 - self.x, 0.5 - self.y) - 0.1)
+        if kind in PROBES:  # a ray to the unit square's sides, ahead and 30 degrees to each side
+            a = self.theta + (0.0, math.pi / 6, -math.pi / 6)[PROBES.index(kind)]
+            return ray_walls(self.x, self.y, math.cos(a), math.sin(a), 0.0, 1.0, 0.0, 1.0)
         return min(self.x, self.y, 1 - self.x, 1 - self.y)
 
     def primitive(self, move: float, turn: float) -> bool:

@@ -14,7 +14,7 @@ from leaps_mj.dsl.grammar import (
 )
 from leaps_mj.dsl.parser import ParseError, parse_tokens
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-from leaps_mj.dsl.tokens import PARAM_LO, VOCAB_SIZE, Tok
+from leaps_mj.dsl.tokens import LANGUAGE_SIZE, PARAM_LO, PROBES, VOCAB_SIZE, Tok
 
 
 def _parses(ids: list[int]) -> bool:
@@ -31,7 +31,7 @@ def _oracle(prefix: list[int], max_tokens: int) -> np.ndarray:
     A prefix is completable iff some suffix ``[condition] [DO] END*`` makes it parse: the
     shortest completion never needs anything else (close the header, then every open block).
     """
-    allowed = np.zeros(VOCAB_SIZE, bool)
+    allowed = np.zeros(LANGUAGE_SIZE, bool)
     if Tok.EOS in prefix:
         allowed[Tok.PAD] = True
         return allowed
@@ -52,7 +52,7 @@ def _oracle(prefix: list[int], max_tokens: int) -> np.ndarray:
 def _random_prefixes(rng: np.random.Generator, n: int, max_tokens: int) -> list[list[int]]:
     """Masked random walks of random length, biased toward blocks and NOTs (deep, tight states)."""
     g = BatchGrammar(GrammarConfig(max_tokens=max_tokens))
-    weights = np.ones(VOCAB_SIZE)
+    weights = np.ones(LANGUAGE_SIZE)
     weights[[Tok.WHILE, Tok.IF, Tok.NOT, Tok.ELSE]] = 3.0
     out = []
     for _ in range(n):
@@ -60,7 +60,7 @@ def _random_prefixes(rng: np.random.Generator, n: int, max_tokens: int) -> list[
         for _ in range(int(rng.integers(0, g.steps + 2))):
             m = g.mask(state)[0]
             p = np.where(m, weights, 0.0)
-            tok = int(rng.choice(VOCAB_SIZE, p=p / p.sum()))
+            tok = int(rng.choice(LANGUAGE_SIZE, p=p / p.sum()))
             ids.append(tok)
             state = g.step(state, np.array([tok]))
         out.append(ids)
@@ -113,12 +113,12 @@ def test_batched_random_masked_decodes_always_parse() -> None:
         state = g.initial(b)
         seqs = np.zeros((b, g.steps), np.int64)
         # Logits that favour opening blocks: the hardest case for the length budget.
-        bias = np.zeros(VOCAB_SIZE)
+        bias = np.zeros(LANGUAGE_SIZE)
         bias[[Tok.WHILE, Tok.IF, Tok.NOT]] = 2.0
         for t in range(g.steps):
             m = g.mask(state)
             assert m.any(axis=1).all()
-            logits = rng.gumbel(size=(b, VOCAB_SIZE)) + bias
+            logits = rng.gumbel(size=(b, LANGUAGE_SIZE)) + bias
             tok = np.where(m, logits, -np.inf).argmax(axis=1)
             seqs[:, t] = tok
             state = g.step(state, tok)
@@ -141,3 +141,20 @@ def test_step_rejects_a_masked_token() -> None:
 def test_zero_budget_allows_only_eos() -> None:
     m = prefix_mask([], GrammarConfig(max_tokens=0))
     assert np.flatnonzero(m).tolist() == [Tok.EOS]
+
+
+def test_a_models_mask_is_the_languages_cut_at_its_vocabulary() -> None:
+    """The VAE reads the language's first VOCAB_SIZE token ids (no probe): its mask is the
+    language's without the probes' columns, and it still always has a condition to offer."""
+    rng = np.random.default_rng(4)
+    assert min(PROBES) == VOCAB_SIZE and max(PROBES) + 1 == LANGUAGE_SIZE
+    for prefix in _random_prefixes(rng, 200, 12):
+        prefix = [t for t in prefix if t < VOCAB_SIZE]
+        if not is_valid_prefix(prefix, GrammarConfig(max_tokens=12)):
+            continue
+        full = prefix_mask(prefix, GrammarConfig(max_tokens=12))
+        model = prefix_mask(prefix, GrammarConfig(max_tokens=12, vocab_size=VOCAB_SIZE))
+        assert model.shape == (VOCAB_SIZE,) and model.any()
+        assert (model == full[:VOCAB_SIZE]).all()
+    with pytest.raises(ValueError, match="vocab_size"):
+        GrammarConfig(vocab_size=int(Tok.END))

@@ -12,7 +12,7 @@ from leaps_mj.dsl.dataset import DatasetConfig, read_split, write_dataset
 from leaps_mj.dsl.parser import parse, parse_tokens
 from leaps_mj.dsl.printer import to_line
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-from leaps_mj.dsl.tokens import PARAM_RANGES, Tok
+from leaps_mj.dsl.tokens import MODEL_TOKENS, PARAM_RANGES, PROBES, VOCAB_SIZE
 
 
 def _draw(n: int, seed: int, config: SamplerConfig | None = None):
@@ -123,10 +123,28 @@ def test_dataset_is_reproducible_unique_and_split(tmp_path) -> None:
     meta = json.loads((a / "config.json").read_text())
     assert meta["config"]["seed"] == 3 and meta["schema_version"] == 1
     assert sum(stats["all"]["length_histogram"].values()) == 200
-    assert set(stats["all"]["token_frequencies"]) == {t.name for t in Tok} - {"PAD", "EOS"}
+    assert set(stats["all"]["token_frequencies"]) == {t.name for t in MODEL_TOKENS} - {"PAD", "EOS"}
 
 
 def test_read_split_names_the_bad_line(tmp_path) -> None:
     (tmp_path / "val.txt").write_text("MOVE 0.100\nMOVE 9.000\n")
     with pytest.raises(ValueError, match=r"val.txt:2:"):
         read_split(tmp_path, "val")
+
+
+def test_a_model_reading_the_four_conditions_refuses_a_probe_line(tmp_path) -> None:
+    (tmp_path / "train.txt").write_text("MOVE 0.100\nIF BLOCKED_LEFT 0.2 { TURN 0.5 }\n")
+    assert len(read_split(tmp_path, "train")) == 2  # the language reads it
+    with pytest.raises(ValueError, match=r"train.txt:2: BLOCKED_LEFT is not in the model's vocab"):
+        read_split(tmp_path, "train", vocab_size=VOCAB_SIZE)
+
+
+def test_probe_rate_draws_the_probes_and_the_default_none() -> None:
+    rng = np.random.default_rng(0)
+    plain = [ProgramSampler(SamplerConfig()).sample(rng) for _ in range(50)]
+    assert all(int(t) < VOCAB_SIZE for p in plain for t in p.to_tokens().ids)
+    rng = np.random.default_rng(0)
+    probing = [ProgramSampler(SamplerConfig(probe_rate=3 / 7)).sample(rng) for _ in range(200)]
+    conds = [s.cond.kind for p in probing for s in walk(p.body) if hasattr(s, "cond")]
+    share = sum(k in PROBES for k in conds) / len(conds)
+    assert share == pytest.approx(3 / 7, abs=0.08)

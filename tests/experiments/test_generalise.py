@@ -93,7 +93,14 @@ def test_generalise_end_to_end_and_its_figures_are_the_suites(files, tmp_path, c
     args = ["generalise", str(prog), "--per-case", "3", "--seed", "7", "--no-progress"]
     assert main([*args, "--figure", str(fig), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert [c["case"] for c in doc["cases"]] == ["goals", "moved", "extra", "big", "passage"]
+    assert [c["case"] for c in doc["cases"]] == [
+        "goals",
+        "moved",
+        "extra",
+        "big",
+        "passage",
+        "clutter",
+    ]
     assert all(c["baseline"]["episodes"] == 3 for c in doc["cases"])
     assert fig.stat().st_size > 0
     # The table's figures are the program's on that case's episodes.

@@ -65,10 +65,10 @@ TINY = RefineConfig(
 def test_every_block_is_guarded_by_every_rule_of_the_grid():
     cfg = RefineConfig()
     conds, leaves = cfg.rules()
-    assert len(conds) == 2 * 9 and len(leaves) == 4 + 3 + 12 + 12
+    assert len(conds) == 2 * 13 and len(leaves) == 4 + 3 + 12 + 12
     cands = insertions(SEEKER, cfg)
     # three blocks (the body and both branches) x 18 guards x 31 leaves, all distinct
-    assert len(cands) == 3 * 18 * 31 == len({to_line(p) for p in cands})
+    assert len(cands) == 3 * 26 * 31 == len({to_line(p) for p in cands})
     ifs = sum(isinstance(s, If) for s in walk(SEEKER.body))
     assert all(sum(isinstance(s, If) for s in walk(p.body)) == ifs + 1 for p in cands)
     sidestep = parse(
@@ -135,7 +135,7 @@ def test_refine_lists_the_replacements_when_asked():
 def test_candidates_stay_within_the_token_limit():
     # the shortest rule (IF c {action} ELSE {...}) adds 5 tokens, a NOT one more
     cands = insertions(SEEKER, RefineConfig(max_tokens=len(SEEKER) + 5))
-    assert len(cands) == 3 * 9 * 7 and all(len(p) == len(SEEKER) + 5 for p in cands)
+    assert len(cands) == 3 * 13 * 7 and all(len(p) == len(SEEKER) + 5 for p in cands)
     assert not insertions(SEEKER, RefineConfig(max_tokens=len(SEEKER) + 4))
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
@@ -214,6 +215,11 @@ def test_a_gap_lets_the_disc_through_only_when_it_is_wider_than_the_disc():
 # --- the cases -------------------------------------------------------------------------------
 
 
+def _gap(a: Box, b: Box) -> float:
+    dx, dy = abs(a.cx - b.cx) - a.hx - b.hx, abs(a.cy - b.cy) - a.hy - b.hy
+    return math.hypot(max(dx, 0.0), max(dy, 0.0))
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_cases_draw_valid_reproducible_episodes(case):
     eps = episodes(case, 12, seed=5)
@@ -243,6 +249,19 @@ def test_cases_draw_valid_reproducible_episodes(case):
             assert gaps == pytest.approx([PASSAGE_GAP / 2] * 2, abs=1e-9)
     if case == "big":
         assert eps[0].arena.size == (1.5, 1.0)
+    if case in ("extra", "clutter"):
+        fewest, most = (1, 3) if case == "extra" else (4, 6)
+        assert len({e.arena for e in eps}) == 12
+        for e in eps:
+            block, *boxes = e.arena.obstacles
+            assert block == BASE.obstacles[0]
+            assert fewest <= len(boxes) <= most
+            for b in boxes:
+                assert 0.05 <= 2 * b.hx <= 0.15 and 0.05 <= 2 * b.hy <= 0.15
+            for a, b in itertools.combinations(e.arena.obstacles, 2):
+                assert _gap(a, b) >= 0.06 - 1e-12  # wide enough for the disc between any two
+            for b, (gx, gy) in itertools.product(boxes, BASE.corners):
+                assert _gap(b, Box(gx, gy, 0.1, 0.1)) >= 0.05 - 1e-12  # clear of the goal regions
 
 
 def test_training_episodes_never_meet_a_test_layout():
@@ -261,7 +280,7 @@ def test_one_case_alone_trains_on_its_own_draws():
     alone = training_episodes("extra", 6, seed=0)
     assert all(e.arena.name == "extra" for e in alone)
     # the same draws as it gets taking turns with the other cases, none of them a test episode
-    turns = [e for e in training_episodes("layouts", 30, seed=0) if e.arena.name == "extra"]
+    turns = [e for e in training_episodes("layouts", 36, seed=0) if e.arena.name == "extra"]
     assert alone == turns == episodes("extra", 6, 0, TRAIN_STREAM)
     assert not {e.arena for e in alone} & {e.arena for e in episodes("extra", 40, seed=0)}
     with pytest.raises(ValueError, match="train_on must be one of"):

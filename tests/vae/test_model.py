@@ -8,7 +8,7 @@ import torch
 
 from leaps_mj.dsl.ast import Program
 from leaps_mj.dsl.grammar import BatchGrammar, GrammarConfig
-from leaps_mj.dsl.tokens import Tok
+from leaps_mj.dsl.tokens import VOCAB_SIZE, Tok
 from leaps_mj.vae.data import encode_programs, strictly_valid, to_bounded, value_to_unit
 from leaps_mj.vae.model import ProgramVAE, kl_divergence, vae_loss
 
@@ -30,7 +30,7 @@ def test_shapes(tiny_model: ProgramVAE, programs) -> None:
     batch = encode_programs(programs, TINY.max_tokens)
     out = tiny_model(batch, sample=False)
     b, t = batch.ids.shape
-    assert out.logits.shape == (b, t, len(Tok)) and out.param_raw.shape == (b, t, len(Tok))
+    assert out.logits.shape == (b, t, VOCAB_SIZE) and out.param_raw.shape == (b, t, VOCAB_SIZE)
     assert out.posterior.mu.shape == (b, TINY.latent_dim) and out.z.shape == (b, TINY.latent_dim)
     z = tiny_model.encode(programs)
     assert z.shape == (32, TINY.latent_dim)
@@ -86,7 +86,7 @@ def test_fast_decode_step_equals_the_teacher_forced_pass(tiny_model: ProgramVAE)
         logits = tiny_model.token_head(out).numpy()
         raw = tiny_model._param_raw(out, ids).gather(2, ids.unsqueeze(-1)).squeeze(-1)
     torch.testing.assert_close(to_bounded(ids, raw), params, atol=1e-5, rtol=0)
-    g = BatchGrammar(GrammarConfig(max_tokens=TINY.max_tokens))
+    g = BatchGrammar(GrammarConfig(max_tokens=TINY.max_tokens, vocab_size=VOCAB_SIZE))
     state = g.initial(len(z))
     for t in range(ids.shape[1]):
         best = np.where(g.mask(state), logits[:, t], -np.inf).argmax(1)

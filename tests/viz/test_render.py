@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import imageio.v3 as iio
 import numpy as np
@@ -125,3 +126,26 @@ def test_a_step_that_ends_where_it_began_draws_no_empty_segment():
     poses = np.array([[0.5, 0.5, 0.0], [0.50005, 0.5, 0.0], [0.5, 0.5, 0.0]])
     *_, last = trails(poses, 2)
     assert len(last) == 2 and all(not np.allclose(a, b) for a, b in last)
+
+
+def test_frames_draw_the_probes_rays_to_what_they_meet():
+    """From (0.2, 0.5) facing +x the ray ahead meets the block at x = 0.4: its colour lies on
+    the line between, not past the block's face; without rays the same pixels are floor."""
+    from leaps_mj.sim.arena import load_arena
+    from leaps_mj.viz.render import RAY_RGBA, _Painter
+
+    arena = load_arena()
+    cfg = RenderConfig(size=256, caption_height=0)
+    pose, empty = np.array([0.2, 0.5, 0.0]), np.empty((0, 2, 2))
+    with_rays = _Painter(arena, cfg).frame(pose, (1.0, 1.0), empty, "")
+    without = _Painter(arena, replace(cfg, rays=False)).frame(pose, (1.0, 1.0), empty, "")
+
+    def pixel(x: float, y: float) -> np.ndarray:  # the top camera sees 1.1 units, centred
+        col = int((x - 0.5) / 1.1 * 256 + 128)
+        row = int((0.5 - y) / 1.1 * 256 + 128)
+        return with_rays[row, col].astype(int), without[row, col].astype(int)
+
+    ray = (255 * RAY_RGBA[:3]).astype(int)
+    on, floor = pixel(0.3, 0.5)
+    assert np.abs(on - ray).sum() < np.abs(floor - ray).sum() - 100  # the ray is drawn there
+    assert np.array_equal(*pixel(0.3, 0.62))  # off the rays, the frames agree

@@ -1,0 +1,173 @@
+"""The probes (BLOCKED_AHEAD, _LEFT, _RIGHT): MuJoCo's rangefinders, the closed form and the
+compiled loop read the same distance, and the three worlds run the same probe programs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
+from leaps_mj.dsl.parser import parse
+from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
+from leaps_mj.dsl.tokens import PROBES
+from leaps_mj.sim import compiled, starts
+from leaps_mj.sim.arena import PROBE_SENSORS, ArenaFileError, compile_spec, load_spec
+from leaps_mj.sim.cases import episodes
+from leaps_mj.sim.compiled import arena_of, compile_program, run_episodes
+from leaps_mj.sim.env import ArenaEnv
+from leaps_mj.sim.kinematic import KinematicWorld
+from leaps_mj.sim.rollout import rollout
+from leaps_mj.sim.variants import build_arena
+
+_KIND = {t: 4 + i for i, t in enumerate(PROBES)}  # the compiled loop's condition kinds
+
+
+def _arenas():
+    """The packaged arena, a resized open-sided one, and one drawn arena of each moving case."""
+    drawn = [
+        episodes(case, 1, seed=3)[0].arena.arena()
+        for case in ("extra", "big", "passage", "clutter")
+    ]
+    return [None, build_arena(size=(1.4, 0.8)), *drawn]
+
+
+def _free_poses(layout, rng, n):
+    """Random poses whose centre lies on the floor, outside every box."""
+    out = []
+    while len(out) < n:
+        x = rng.uniform(layout.xmin, layout.xmax)
+        y = rng.uniform(layout.ymin, layout.ymax)
+        if layout.obstacle_distance(x, y) > 1e-6:
+            out.append((x, y, rng.uniform(-3 * math.pi, 3 * math.pi)))
+    return out
+
+
+@pytest.mark.parametrize(
+    "which", range(6), ids=["base", "resized", "extra", "big", "passage", "clutter"]
+)
+def test_sensor_closed_form_and_compiled_read_the_same_distance(which):
+    env = ArenaEnv(obs_mode="vector", arena=_arenas()[which])
+    m, d, lay = env.model, env.data, env.layout
+    arena = arena_of(env)
+    poses = _free_poses(lay, np.random.default_rng(which), 300)
+    poses += [(0.5, 0.05, 0.0), (0.05, 0.05, 0.3), (lay.xmax - 1e-4, 0.5, math.pi)]
+    for x, y, yaw in poses:
+        d.qpos[:] = (x, y, yaw)
+        mujoco.mj_forward(m, d)
+        for probe, tok in enumerate(PROBES):
+            sensor = float(d.sensor(PROBE_SENSORS[probe]).data[0])
+            mine = lay.probe_distance(x, y, yaw, probe)
+            fast = compiled._measure(_KIND[tok], x, y, yaw, 0.0, 0.0, arena.boxes, arena.settings)
+            assert sensor > 0  # a walled floor: every ray meets a surface
+            assert mine == pytest.approx(sensor, abs=1e-9)
+            assert fast == pytest.approx(sensor, abs=1e-9)
+
+
+def test_the_side_rays_are_at_the_stated_angle_and_ahead_is_the_heading():
+    lay = ArenaEnv(obs_mode="vector").layout
+    assert lay.probe_angles == pytest.approx((0.0, math.radians(30), -math.radians(30)), abs=1e-12)
+    # facing the block from the middle of the left half: its face (x = 0.4) is 0.2 ahead
+    assert lay.probe_distance(0.2, 0.5, 0.0, 0) == pytest.approx(0.2)
+    # heading up from there: the left ray (at 120 degrees) meets the left wall 0.2 / cos 60 away,
+    # the right one (at 60 degrees) passes over the block to the top wall, 0.5 / sin 60 away
+    assert lay.probe_distance(0.2, 0.5, math.pi / 2, 1) == pytest.approx(0.4)
+    assert lay.probe_distance(0.2, 0.5, math.pi / 2, 2) == pytest.approx(
+        0.5 / math.sin(math.pi / 3)
+    )
+
+
+def test_the_reading_follows_the_pose_after_each_primitive_and_step():
+    """sensordata lags qpos by a substep after mj_step: the env reads the pose it stands at."""
+    env = ArenaEnv(obs_mode="vector")
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        env.reset(seed=int(rng.integers(1 << 31)))
+        while not env.done:
+            if rng.random() < 0.5:
+                env.primitive(float(rng.uniform(0, 0.3)), float(rng.uniform(-1, 1)))
+            else:
+                env.step(rng.uniform(-1, 1, 2))
+            x, y, yaw = env.pose
+            for probe in range(3):
+                want = env.layout.probe_distance(x, y, yaw, probe)
+                assert env.probe_reading(probe) == pytest.approx(want, abs=1e-9)
+
+
+def test_a_ray_that_meets_nothing_reads_far_and_its_condition_is_false():
+    open_side = dataclasses.replace(ArenaEnv(obs_mode="vector").layout, xmax=math.inf)
+    assert open_side.probe_distance(0.3, 0.3, 0.0, 0) == math.inf
+    assert not (open_side.probe_distance(0.3, 0.3, 0.0, 0) < 0.4)
+
+
+def test_a_probe_site_off_the_agent_centre_is_refused():
+    spec = load_spec()
+    spec.site("probe_left").pos = [0.01, 0.0, 0.0]
+    with pytest.raises(ArenaFileError, match="probe_left.*agent body's origin"):
+        compile_spec(spec, "bent.xml")
+
+
+def _sampler():
+    return ProgramSampler(SamplerConfig(probe_rate=3 / 7))
+
+
+@pytest.mark.parametrize("mode", ["once", "cyclic"])
+def test_probe_programs_run_alike_in_mujoco_and_the_closed_form(mode):
+    rng = np.random.default_rng(17)
+    sampler = _sampler()
+    env = ArenaEnv(obs_mode="vector", arena=episodes("clutter", 1, seed=1)[0].arena.arena())
+    world = KinematicWorld(env)
+    cfg = InterpreterConfig(mode=mode)
+    outcomes, probes_read = set(), 0
+    for _ in range(80):
+        program = sampler.sample(rng)
+        goal = env.layout.goals[int(rng.integers(4))]
+        start = starts.sample_start(rng, goal, env.layout)
+        ref = rollout(program, env, goal=goal, start=start, mode=mode)
+        world.reset(goal, start)
+        run_program(program, world, cfg)
+        assert (world.steps, world.success, world.crashed) == (ref.steps, ref.success, ref.crashed)
+        assert world.ret == pytest.approx(ref.episode_return, abs=1e-4)
+        outcomes.add(ref.outcome)
+        probes_read += any(t in PROBES for t in program.to_tokens().ids)
+    assert outcomes == {"goal", "crash", "truncated"}
+    assert probes_read >= 40
+
+
+@pytest.mark.parametrize("mode", ["once", "cyclic"])
+def test_probe_programs_give_the_compiled_loop_the_interpreters_episodes(mode):
+    env = ArenaEnv(obs_mode="vector", arena=episodes("clutter", 1, seed=2)[0].arena.arena())
+    rng = np.random.default_rng(5)
+    cfg = InterpreterConfig(mode=mode)
+    goals = [env.layout.goals[int(rng.integers(4))] for _ in range(12)]
+    sts = [starts.sample_start(rng, g, env.layout) for g in goals]
+    world = KinematicWorld(env)
+    sampler = _sampler()
+    for _ in range(60):
+        program = sampler.sample(rng)
+        want = []
+        for g, s in zip(goals, sts, strict=True):
+            world.reset(g, s)
+            run_program(program, world, cfg)
+            want.append((world.ret, world.success, world.steps))
+        rets, wins, steps = run_episodes(
+            compile_program(program), arena_of(env), np.array(goals), np.array(sts), cfg
+        )
+        assert list(zip(rets.tolist(), wins.tolist(), steps.tolist(), strict=True)) == want
+
+
+def test_a_trajectory_records_each_poses_readings():
+    program = parse(
+        "WHILE NOT NEAR_GOAL 0.1 DO { IF BLOCKED_AHEAD 0.15 { TURN 0.5 } ELSE { "
+        "IF BLOCKED_LEFT 0.2 { TURN -0.3 } ELSE { MOVE 0.1 } } }"
+    )
+    env = ArenaEnv(obs_mode="vector")
+    traj = rollout(program, env, goal=(1.0, 1.0), start=(0.1, 0.5, 0.0))
+    assert traj.rays.shape == (traj.poses.shape[0], 3)
+    assert traj.rays[0, 0] == pytest.approx(0.3)  # the block's face, 0.3 ahead of the start
+    for pose, rays in zip(traj.poses, traj.rays, strict=True):
+        want = [env.layout.probe_distance(*pose, probe) for probe in range(3)]
+        assert rays == pytest.approx(want, abs=1e-9)

@@ -369,7 +369,7 @@ COMMANDS = {
     ),
     "generalise": (
         "judge a program, beside the shipped neural PPO policy, on goals, layouts and arenas "
-        "it never saw (250 episodes of each of the five cases by default)",
+        "it never saw (250 episodes of each of the six cases by default)",
         _add_generalise,
         _generalise,
     ),

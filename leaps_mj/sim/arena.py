@@ -76,6 +76,12 @@ class Arena:
         self.timestep = float(m.opt.timestep)
         self.sensor_obstacle = int(m.sensor_adr[m.sensor(SENSOR_OBSTACLE).id])
         self.sensor_wall = int(m.sensor_adr[m.sensor(SENSOR_WALL).id])
+        for sensor, site in zip(PROBE_SENSORS, PROBE_SITES, strict=True):
+            sid = m.sensor(sensor).id
+            if m.sensor_type[sid] != mujoco.mjtSensor.mjSENS_RANGEFINDER or (
+                m.sensor_objid[sid] != m.site(site).id
+            ):
+                raise ArenaFileError(f"{self.source}: {sensor!r} must be a rangefinder at {site!r}")
         self.sensor_probes = tuple(int(m.sensor_adr[m.sensor(n).id]) for n in PROBE_SENSORS)
         self.camera = m.camera(CAMERA).id
         self.goal_mocap = int(m.body_mocapid[m.body(GOAL_MOCAP).id])

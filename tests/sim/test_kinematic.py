@@ -10,6 +10,7 @@ import pytest
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
 from leaps_mj.sim import starts
+from leaps_mj.sim.cases import episodes
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.geometry import Box
 from leaps_mj.sim.kinematic import KinematicWorld, geometry, kinematic_motion
@@ -83,13 +84,16 @@ def test_a_wall_met_at_an_angle_is_slid_along():
     assert out.pose[0] < env.layout.agent_radius  # resting against the wall
 
 
+@pytest.mark.parametrize("probes", [False, True], ids=["base", "probes in clutter"])
 @pytest.mark.parametrize("mode", ["once", "cyclic"])
-def test_program_episodes_match_mujoco(mode):
+def test_program_episodes_match_mujoco(mode, probes):
     """Random grammar programs from random starts: the same outcome and primitives as MuJoCo's
-    episode, the return within rounding of the contact solver's residual."""
-    rng = np.random.default_rng(7)
-    sampler = ProgramSampler(SamplerConfig())
-    env = ArenaEnv(obs_mode="vector")
+    episode, the return within rounding of the contact solver's residual; also programs that
+    read the probes (the rangefinders against the closed-form rays), on a cluttered layout."""
+    rng = np.random.default_rng(7 + 10 * probes)
+    sampler = ProgramSampler(SamplerConfig(probe_rate=3 / 7 if probes else 0.0))
+    arena = episodes("clutter", 1, seed=1)[0].arena.arena() if probes else None
+    env = ArenaEnv(obs_mode="vector", arena=arena)
     world = KinematicWorld(env)
     cfg = InterpreterConfig(mode=mode)
     outcomes = set()

@@ -1,5 +1,6 @@
 """The probes (BLOCKED_AHEAD, _LEFT, _RIGHT): MuJoCo's rangefinders, the closed form and the
-compiled loop read the same distance, and the three worlds run the same probe programs."""
+compiled loop read the same distance, and the compiled loop runs probe programs as the closed
+form does (MuJoCo against the closed form on probe programs: tests/sim/test_kinematic.py)."""
 
 from __future__ import annotations
 
@@ -115,29 +116,6 @@ def _sampler():
 
 
 @pytest.mark.parametrize("mode", ["once", "cyclic"])
-def test_probe_programs_run_alike_in_mujoco_and_the_closed_form(mode):
-    rng = np.random.default_rng(17)
-    sampler = _sampler()
-    env = ArenaEnv(obs_mode="vector", arena=episodes("clutter", 1, seed=1)[0].arena.arena())
-    world = KinematicWorld(env)
-    cfg = InterpreterConfig(mode=mode)
-    outcomes, probes_read = set(), 0
-    for _ in range(80):
-        program = sampler.sample(rng)
-        goal = env.layout.goals[int(rng.integers(4))]
-        start = starts.sample_start(rng, goal, env.layout)
-        ref = rollout(program, env, goal=goal, start=start, mode=mode)
-        world.reset(goal, start)
-        run_program(program, world, cfg)
-        assert (world.steps, world.success, world.crashed) == (ref.steps, ref.success, ref.crashed)
-        assert world.ret == pytest.approx(ref.episode_return, abs=1e-4)
-        outcomes.add(ref.outcome)
-        probes_read += any(t in PROBES for t in program.to_tokens().ids)
-    assert outcomes == {"goal", "crash", "truncated"}
-    assert probes_read >= 40
-
-
-@pytest.mark.parametrize("mode", ["once", "cyclic"])
 def test_probe_programs_give_the_compiled_loop_the_interpreters_episodes(mode):
     env = ArenaEnv(obs_mode="vector", arena=episodes("clutter", 1, seed=2)[0].arena.arena())
     rng = np.random.default_rng(5)
@@ -171,3 +149,14 @@ def test_a_trajectory_records_each_poses_readings():
     for pose, rays in zip(traj.poses, traj.rays, strict=True):
         want = [env.layout.probe_distance(*pose, probe) for probe in range(3)]
         assert rays == pytest.approx(want, abs=1e-9)
+
+
+def test_an_arena_without_its_rangefinders_is_refused_naming_what_is_missing():
+    spec = load_spec()
+    spec.delete(spec.sensor("ray_left"))
+    with pytest.raises(ArenaFileError, match="old.xml: missing element the arena needs.*ray_left"):
+        compile_spec(spec, "old.xml")
+    spec = load_spec()
+    spec.sensor("ray_right").objname = "probe_left"
+    with pytest.raises(ArenaFileError, match="'ray_right' must be a rangefinder at 'probe_right'"):
+        compile_spec(spec, "crossed.xml")

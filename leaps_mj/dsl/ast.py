@@ -15,7 +15,8 @@ class Cond:
     """A thresholded condition, possibly under a chain of NOTs.
 
     Attributes:
-        kind: One of the condition tokens (NEAR_GOAL, FACING_GOAL, NEAR_OBSTACLE, NEAR_BORDER).
+        kind: One of the condition tokens (NEAR_GOAL, FACING_GOAL, NEAR_OBSTACLE, NEAR_BORDER,
+            and the probes BLOCKED_AHEAD, BLOCKED_LEFT, BLOCKED_RIGHT).
         threshold: The condition holds when the measured quantity is below it.
         nots: How many NOTs were written before it; only its parity matters (NOT NOT c is c).
     """

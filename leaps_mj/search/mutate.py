@@ -30,7 +30,7 @@ class MutationConfig:
     """Odds of: replace a statement, delete one, insert one, edit a condition, nudge a parameter."""
     probe_rate: float = 3 / 7
     """Chance that a condition an edit draws (in a subtree, or in place of another) is a probe:
-    3/7 draws the seven conditions uniformly, 0 the reference's four only."""
+    3/7 draws the seven conditions uniformly, 0 the reference's four only, draw for draw."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.probe_rate <= 1.0:
@@ -129,7 +129,7 @@ class Mutator:
         if u < 1 / 3:  # negate
             return replace(cond, nots=0 if cond.negated else 1)
         if u < 2 / 3:  # another condition, its threshold drawn afresh
-            if rng.random() < self.config.probe_rate:
+            if self.config.probe_rate > 0.0 and rng.random() < self.config.probe_rate:
                 kind = PROBES[int(rng.integers(len(PROBES)))]
             else:
                 kind = READINGS[int(rng.integers(len(READINGS)))]

@@ -82,6 +82,10 @@ class Arena:
                 m.sensor_objid[sid] != m.site(site).id
             ):
                 raise ArenaFileError(f"{self.source}: {sensor!r} must be a rangefinder at {site!r}")
+            if m.sensor_cutoff[sid] != 0:
+                raise ArenaFileError(
+                    f"{self.source}: {sensor!r} must have no cutoff (a probe reads its whole ray)"
+                )
         self.sensor_probes = tuple(int(m.sensor_adr[m.sensor(n).id]) for n in PROBE_SENSORS)
         self.camera = m.camera(CAMERA).id
         self.goal_mocap = int(m.body_mocapid[m.body(GOAL_MOCAP).id])
@@ -136,6 +140,24 @@ def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
         raise ArenaFileError(f"{source}: the {GOAL_BODY!r} body has no goal sites")
     agent = m.geom(AGENT_GEOM)
     probe_angles = tuple(_probe_angle(m, name, source) for name in PROBE_SITES)
+    ahead, to_left, to_right = probe_angles
+    if abs(ahead) > 1e-9 or not 0.0 < to_left < math.pi or abs(to_left + to_right) > 1e-9:
+        degrees = ", ".join(f"{math.degrees(a):.1f}" for a in probe_angles)
+        raise ArenaFileError(
+            f"{source}: the probe sites must point ahead (0), left (a > 0) and right (-a) of the "
+            f"heading; they point at {degrees} degrees"
+        )
+    for g in (
+        *(m.geom(name).id for name in WALLS),
+        *np.flatnonzero(m.geom_bodyid == obstacle_body),
+    ):
+        mat = m.geom_matid[g]
+        alpha = m.geom_rgba[g][3] if mat < 0 else m.mat_rgba[mat][3]
+        if alpha == 0:  # MuJoCo's rays pass through an invisible geom; the closed form would not
+            name = m.geom(int(g)).name or f"geom {int(g)}"
+            raise ArenaFileError(
+                f"{source}: {name!r} is invisible (alpha 0): the probes' rays would pass through it"
+            )
     return Layout(
         xmin=wall_face(left.pos[0] + left.size[0]),
         xmax=wall_face(right.pos[0] - right.size[0]),

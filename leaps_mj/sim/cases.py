@@ -60,8 +60,9 @@ def _clutter(rng: np.random.Generator) -> Episode:
 
 
 def _with_boxes(rng: np.random.Generator, fewest: int, most: int, name: str) -> Episode:
-    """The base layout plus ``fewest``-``most`` boxes 0.05-0.15 a side (a number drawn
-    uniformly), anywhere on the floor, walls included, then a corner goal and a start."""
+    """The base layout plus ``fewest``-``most`` boxes 0.05-0.15 a side, anywhere on the floor,
+    walls included, then a corner goal and a start. The number wanted is drawn uniformly; where
+    1,000 tries place fewer, the layout keeps what it has if that is ``fewest`` or more."""
     while True:
         boxes = [BASE.obstacles[0]]
         want = int(rng.integers(fewest, most + 1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -133,7 +134,7 @@ def trace_json(record: StepRecord, traj: Trajectory, i: int) -> dict:
                 "line": c.line,
                 "condition": ("NOT " * c.cond.nots + c.cond.kind.name),
                 "threshold": c.cond.threshold,
-                "value": c.value,
+                "value": c.value if math.isfinite(c.value) else None,  # a ray meeting nothing
                 "holds": c.outcome,
             }
             for c in record.because

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
@@ -14,26 +15,26 @@ import pytest
 from leaps_mj.dsl.interpreter import InterpreterConfig, run_program
 from leaps_mj.dsl.parser import parse
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-from leaps_mj.dsl.tokens import PROBES
+from leaps_mj.dsl.tokens import PROBES, Tok
 from leaps_mj.sim import compiled, starts
-from leaps_mj.sim.arena import PROBE_SENSORS, ArenaFileError, compile_spec, load_spec
+from leaps_mj.sim.arena import PROBE_SENSORS, WALLS, ArenaFileError, compile_spec, load_spec
 from leaps_mj.sim.cases import episodes
 from leaps_mj.sim.compiled import arena_of, compile_program, run_episodes
 from leaps_mj.sim.env import ArenaEnv
 from leaps_mj.sim.kinematic import KinematicWorld
-from leaps_mj.sim.rollout import rollout
+from leaps_mj.sim.rollout import rollout, trace_json
 from leaps_mj.sim.variants import build_arena
 
 _KIND = {t: 4 + i for i, t in enumerate(PROBES)}  # the compiled loop's condition kinds
 
 
-def _arenas():
-    """The packaged arena, a resized open-sided one, and one drawn arena of each moving case."""
-    drawn = [
-        episodes(case, 1, seed=3)[0].arena.arena()
-        for case in ("extra", "big", "passage", "clutter")
-    ]
-    return [None, build_arena(size=(1.4, 0.8)), *drawn]
+def _arenas(which: str) -> list:
+    """The packaged arena, a resized one, or four drawn layouts of a case (random variants)."""
+    if which == "base":
+        return [None]
+    if which == "resized":
+        return [build_arena(size=(1.4, 0.8))]
+    return [e.arena.arena() for e in episodes(which, 4, seed=3)]
 
 
 def _free_poses(layout, rng, n):
@@ -47,14 +48,16 @@ def _free_poses(layout, rng, n):
     return out
 
 
-@pytest.mark.parametrize(
-    "which", range(6), ids=["base", "resized", "extra", "big", "passage", "clutter"]
-)
+@pytest.mark.parametrize("which", ["base", "resized", "extra", "big", "passage", "clutter"])
 def test_sensor_closed_form_and_compiled_read_the_same_distance(which):
-    env = ArenaEnv(obs_mode="vector", arena=_arenas()[which])
+    for k, built in enumerate(_arenas(which)):
+        _check_readings(ArenaEnv(obs_mode="vector", arena=built), np.random.default_rng(k))
+
+
+def _check_readings(env: ArenaEnv, rng: np.random.Generator) -> None:
     m, d, lay = env.model, env.data, env.layout
     arena = arena_of(env)
-    poses = _free_poses(lay, np.random.default_rng(which), 300)
+    poses = _free_poses(lay, rng, 100)
     poses += [(0.5, 0.05, 0.0), (0.05, 0.05, 0.3), (lay.xmax - 1e-4, 0.5, math.pi)]
     for x, y, yaw in poses:
         d.qpos[:] = (x, y, yaw)
@@ -160,3 +163,33 @@ def test_an_arena_without_its_rangefinders_is_refused_naming_what_is_missing():
     spec.sensor("ray_right").objname = "probe_left"
     with pytest.raises(ArenaFileError, match="'ray_right' must be a rangefinder at 'probe_right'"):
         compile_spec(spec, "crossed.xml")
+
+
+def test_probe_sites_pointing_elsewhere_a_cutoff_or_an_invisible_wall_are_refused():
+    spec = load_spec()
+    spec.site("probe_left").alt.zaxis = spec.site("probe_right").alt.zaxis  # two to the right
+    with pytest.raises(ArenaFileError, match=r"point at 0.0, -30.0, -30.0 degrees"):
+        compile_spec(spec, "swapped.xml")
+    spec = load_spec()
+    spec.sensor("ray_ahead").cutoff = 0.5
+    with pytest.raises(ArenaFileError, match="'ray_ahead' must have no cutoff"):
+        compile_spec(spec, "cut.xml")
+    spec = load_spec()
+    spec.geom(WALLS[1]).rgba = [0.5, 0.5, 0.5, 0.0]
+    with pytest.raises(ArenaFileError, match=f"'{WALLS[1]}' is invisible"):
+        compile_spec(spec, "glass.xml")
+
+
+def test_a_ray_meeting_nothing_reads_infinite_is_false_and_says_so():
+    env = ArenaEnv(obs_mode="vector")
+    env.reset(seed=0)
+    env.probe_reading(0)  # the sensors at the pose, then a rangefinder that met nothing (-1)
+    env.data.sensordata[env.arena.sensor_probes[0]] = -1.0
+    assert env.probe_reading(0) == math.inf and env.probe_reading(1) < math.inf
+    program = parse("IF BLOCKED_AHEAD 0.3 { TURN 0.5 } ELSE { MOVE 0.1 }")
+    result = run_program(program, env, InterpreterConfig(mode="once", explain=True))
+    (because,) = result.trace[0].because
+    assert not because.outcome and result.trace[0].action.kind is Tok.MOVE
+    assert because.explain() == "BLOCKED_AHEAD 0.300: ray hits nothing (false)"
+    steps = SimpleNamespace(rewards=[0.0], reward_parts={}, poses=np.zeros((2, 3)))
+    assert trace_json(result.trace[0], steps, 0)["because"][0]["value"] is None  # JSON has no inf

@@ -176,7 +176,7 @@ class ProgramSampler:
         rules = int(rng.integers(c.rules_min, c.rules_max + 1))
         body: tuple[Stmt, ...] = self._leaf(rng)
         for _ in range(rules):
-            tok = self._kind(rng)
+            tok = self.condition_kind(rng)
             threshold = self._param(rng, tok)
             cond = Cond(tok, threshold, int(rng.random() < c.rule_p_not))
             body = (If(cond, self._leaf(rng), body),)
@@ -232,11 +232,13 @@ class ProgramSampler:
         while rng.random() < self.config.p_not:
             nots += 1
         self._spend(nots + 1)
-        tok = self._kind(rng)
+        tok = self.condition_kind(rng)
         return Cond(tok, self._param(rng, tok), nots)
 
-    def _kind(self, rng: np.random.Generator) -> Tok:
-        # No draw for the probes at rate 0: the reference's programs, draw for draw.
+    def condition_kind(self, rng: np.random.Generator) -> Tok:
+        """A condition token: a probe with chance ``probe_rate``, else one of the four readings
+        (uniform within each). No draw for the probes at rate 0: the reference's programs,
+        draw for draw."""
         if self.config.probe_rate > 0.0 and rng.random() < self.config.probe_rate:
             return PROBES[int(rng.integers(len(PROBES)))]
         return _READINGS[int(rng.integers(len(_READINGS)))]

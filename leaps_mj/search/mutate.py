@@ -8,7 +8,7 @@ import numpy as np
 
 from leaps_mj.dsl.ast import Action, Cond, If, Program, Stmt, While
 from leaps_mj.dsl.sampler import ProgramSampler, SamplerConfig
-from leaps_mj.dsl.tokens import PARAM_RANGES, PROBES, READINGS, Tok
+from leaps_mj.dsl.tokens import PARAM_RANGES, Tok
 
 Path = tuple[tuple[int, str], ...]
 """Where a block lives: () is the program's body; ((i, "body"),) the body of its i-th statement;
@@ -129,10 +129,7 @@ class Mutator:
         if u < 1 / 3:  # negate
             return replace(cond, nots=0 if cond.negated else 1)
         if u < 2 / 3:  # another condition, its threshold drawn afresh
-            if self.config.probe_rate > 0.0 and rng.random() < self.config.probe_rate:
-                kind = PROBES[int(rng.integers(len(PROBES)))]
-            else:
-                kind = READINGS[int(rng.integers(len(READINGS)))]
+            kind = self._small.condition_kind(rng)  # the sampler's, at this probe rate
             r = PARAM_RANGES[kind]
             return Cond(kind, round(float(rng.uniform(r.lo, r.hi)), 3), cond.nots % 2)
         return replace(cond, threshold=self._nudge(cond.kind, cond.threshold, rng))

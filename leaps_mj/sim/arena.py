@@ -76,6 +76,7 @@ class Arena:
         self.timestep = float(m.opt.timestep)
         self.sensor_obstacle = int(m.sensor_adr[m.sensor(SENSOR_OBSTACLE).id])
         self.sensor_wall = int(m.sensor_adr[m.sensor(SENSOR_WALL).id])
+        probes = []
         for sensor, site in zip(PROBE_SENSORS, PROBE_SITES, strict=True):
             sid = m.sensor(sensor).id
             if m.sensor_type[sid] != mujoco.mjtSensor.mjSENS_RANGEFINDER or (
@@ -86,7 +87,8 @@ class Arena:
                 raise ArenaFileError(
                     f"{self.source}: {sensor!r} must have no cutoff (a probe reads its whole ray)"
                 )
-        self.sensor_probes = tuple(int(m.sensor_adr[m.sensor(n).id]) for n in PROBE_SENSORS)
+            probes.append(int(m.sensor_adr[sid]))
+        self.sensor_probes = tuple(probes)
         self.camera = m.camera(CAMERA).id
         self.goal_mocap = int(m.body_mocapid[m.body(GOAL_MOCAP).id])
         self.agent_geom = m.geom(AGENT_GEOM).id
@@ -121,6 +123,8 @@ def wall_face(value: float) -> float:
 
 def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
     left, right, bottom, top = (m.geom(name) for name in WALLS)
+    for wall in (left, right, bottom, top):
+        _check_visible(m, wall.id, source)
     obstacle_body = m.body(OBSTACLE_BODY).id
     obstacles = []
     for g in range(m.ngeom):
@@ -128,6 +132,7 @@ def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
             continue
         if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or abs(m.geom_quat[g][0]) != 1.0:
             raise ArenaFileError(f"{source}: obstacle geom {g} must be an axis-aligned box")
+        _check_visible(m, g, source)
         (cx, cy, _), (hx, hy, _) = m.geom_pos[g], m.geom_size[g]
         obstacles.append(Box(float(cx), float(cy), float(hx), float(hy)))
     goal_body = m.body(GOAL_BODY).id
@@ -147,17 +152,6 @@ def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
             f"{source}: the probe sites must point ahead (0), left (a > 0) and right (-a) of the "
             f"heading; they point at {degrees} degrees"
         )
-    for g in (
-        *(m.geom(name).id for name in WALLS),
-        *np.flatnonzero(m.geom_bodyid == obstacle_body),
-    ):
-        mat = m.geom_matid[g]
-        alpha = m.geom_rgba[g][3] if mat < 0 else m.mat_rgba[mat][3]
-        if alpha == 0:  # MuJoCo's rays pass through an invisible geom; the closed form would not
-            name = m.geom(int(g)).name or f"geom {int(g)}"
-            raise ArenaFileError(
-                f"{source}: {name!r} is invisible (alpha 0): the probes' rays would pass through it"
-            )
     return Layout(
         xmin=wall_face(left.pos[0] + left.size[0]),
         xmax=wall_face(right.pos[0] - right.size[0]),
@@ -169,6 +163,17 @@ def _read_layout(m: mujoco.MjModel, source: str) -> Layout:
         agent_radius=float(agent.size[0]),
         probe_angles=probe_angles,
     )
+
+
+def _check_visible(m: mujoco.MjModel, g: int, source: str) -> None:
+    """MuJoCo's rays (the probes' rangefinders) pass through a geom of alpha 0; the closed form
+    would not, so a wall or obstacle must be visible."""
+    mat = m.geom_matid[g]
+    if (m.geom_rgba[g][3] if mat < 0 else m.mat_rgba[mat][3]) == 0:
+        name = m.geom(g).name or f"geom {g}"
+        raise ArenaFileError(
+            f"{source}: {name!r} is invisible (alpha 0): the probes' rays would pass through it"
+        )
 
 
 def _probe_angle(m: mujoco.MjModel, name: str, source: str) -> float:

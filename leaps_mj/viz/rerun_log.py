@@ -84,6 +84,7 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
         )
     path = np.concatenate(pieces)
     ends = np.cumsum([len(p) for p in pieces])
+    angles = (traj.arena.layout if traj.arena is not None else load_arena().layout).probe_angles
     total = 0.0
     for i, pose in enumerate(traj.poses):
         rec.set_time(TIMELINE, sequence=i)
@@ -101,7 +102,7 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
         if len(trail) > 1:
             rec.log(f"{prefix}/trail", rr.LineStrips2D([trail], colors=[AGENT_RGB], radii=[0.003]))
         if traj.rays is not None:
-            _log_rays(rec, prefix, (x, y, th), traj.rays[i], traj.arena)
+            _log_rays(rec, prefix, (x, y, th), traj.rays[i], angles)
         if i == 0:
             rec.log(
                 f"{prefix}/events",
@@ -128,13 +129,11 @@ def log_trajectory(rec: rr.RecordingStream, traj: Trajectory, prefix: str = "epi
         )
 
 
-def _log_rays(rec: rr.RecordingStream, prefix: str, pose, readings, variant) -> None:
-    """The probes' rays from the agent to what each meets, labelled with the distance, and
-    the readings as scalars (a ray that meets nothing is drawn as a point and logs none)."""
-    from leaps_mj.sim.variants import BASE
-
+def _log_rays(rec: rr.RecordingStream, prefix: str, pose, readings, angles) -> None:
+    """The probes' rays (at ``angles`` from the heading) from the agent to what each meets,
+    labelled with the distance, and the readings as scalars (a ray that meets nothing is drawn
+    as a point and logs none)."""
     x, y, th = pose
-    angles = (variant or BASE).layout.probe_angles
     strips, labels = [], []
     for name, a, d in zip(RAY_NAMES, angles, readings, strict=True):
         d = float(d)
